@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from assys.avoidance import Tool, Workspace, segment_box_distance
-from assys.avoidance.clearance import ClearanceModel, quat_from_pose
+from assys.avoidance.clearance import ClearanceModel
 from assys.box import Box
+from assys.transforms import quat_from_pose
 
 
 def _brute_segment_box(p0, p1, box, n=5001):

@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from assys.avoidance import AvoidanceConfig, AvoidancePlan, Tool, plan_avoidance
-from assys.avoidance.clearance import ClearanceModel, quat_from_pose
+from assys.avoidance.clearance import ClearanceModel
 from assys.avoidance.reference import lower_bound_length, shortest_path
 from assys.box import Box
+from assys.transforms import quat_from_pose
 
 DOWN = (180.0, 0.0, 0.0)
 

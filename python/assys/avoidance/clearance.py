@@ -20,8 +20,8 @@ J1 axis) changes by at most that displacement. On an interval ``[ta, tb]`` with 
 are bisected, a sampled violation is reported, and an interval too small to resolve is a
 failure (never an optimistic pass).
 
-Orientation is handled as unit quaternions ``(w, x, y, z)`` internally; poses at the API are
-``(x, y, z, W, P, R)`` converted with :mod:`assys.transforms`.
+Orientation is handled as unit quaternions ``(w, x, y, z)`` internally (from
+:mod:`assys.transforms`, the one pose module); poses at the API are ``(x, y, z, W, P, R)``.
 """
 
 from __future__ import annotations
@@ -33,21 +33,18 @@ from typing import List, Sequence, Tuple
 import numpy as np
 
 from ..box import Box
-from ..transforms import matrix_from_pose
+from ..transforms import Quat, matrix_from_pose, quat_angle, quat_mul, tool_z
+# the pose functions callers used to take from here (they live in assys.transforms)
+from ..transforms import matrix_from_quat, quat_from_matrix, quat_from_pose, quat_slerp  # noqa: F401
 
 __all__ = [
     "Tool",
     "Workspace",
     "ClearanceModel",
     "segment_box_distance",
-    "quat_from_pose",
-    "quat_from_matrix",
-    "quat_slerp",
-    "quat_angle",
 ]
 
 Vec = Tuple[float, float, float]
-Quat = Tuple[float, float, float, float]
 
 
 @dataclass(frozen=True)
@@ -124,108 +121,6 @@ class Workspace:
                              f"{self.floor_clearance_mm} and {self.wrist_offset_mm}")
         if self.reach_mm <= 0:
             raise ValueError(f"Workspace reach_mm must be > 0, got {self.reach_mm}")
-
-
-# --- quaternions (w, x, y, z) ---------------------------------------------------------------
-
-def quat_from_matrix(rot) -> Quat:
-    """Unit quaternion ``(w, x, y, z)`` of a rotation matrix (3, 3), with w >= 0."""
-    m = np.asarray(rot, dtype=float)
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
-    if tr > 0:
-        s = math.sqrt(tr + 1.0) * 2.0
-        q = (0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s)
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2.0
-        q = ((m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s)
-    elif m[1, 1] > m[2, 2]:
-        s = math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2.0
-        q = ((m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s)
-    else:
-        s = math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2.0
-        q = ((m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s)
-    n = math.sqrt(sum(c * c for c in q))
-    q = tuple(float(c / n) for c in q)
-    return q if q[0] >= 0 else tuple(-c for c in q)
-
-
-def quat_from_pose(pose) -> Quat:
-    """Orientation quaternion of a pose ``(x, y, z, W, P, R)`` (``world_from_tool`` rotation)."""
-    return quat_from_matrix(matrix_from_pose(pose)[:3, :3])
-
-
-def matrix_from_quat(q: Quat) -> np.ndarray:
-    """Rotation matrix (3, 3) of a unit quaternion ``(w, x, y, z)``."""
-    w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
-
-
-def quat_mul(a: Quat, b: Quat) -> Quat:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw)
-
-
-def quat_axis_angle(axis: Vec, angle_rad: float) -> Quat:
-    n = math.sqrt(axis[0] ** 2 + axis[1] ** 2 + axis[2] ** 2)
-    if n == 0.0 or angle_rad == 0.0:
-        return (1.0, 0.0, 0.0, 0.0)
-    s = math.sin(angle_rad / 2.0) / n
-    return (math.cos(angle_rad / 2.0), axis[0] * s, axis[1] * s, axis[2] * s)
-
-
-def tool_z(q: Quat) -> Vec:
-    """Tool z axis in the world (third column of the rotation)."""
-    w, x, y, z = q
-    return (2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y))
-
-
-def quat_angle(a: Quat, b: Quat) -> float:
-    """Angle (rad) of the shortest rotation taking orientation ``a`` to ``b``."""
-    d = abs(a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3])
-    return 2.0 * math.acos(min(1.0, d))
-
-
-def quat_slerp(a: Quat, b: Quat, t: float) -> Quat:
-    """Shortest-path spherical interpolation; ``t`` in [0, 1]."""
-    # components written out (no generators): called every planner step
-    d = a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]
-    if d < 0.0:
-        b, d = (-b[0], -b[1], -b[2], -b[3]), -d
-    if d > 0.9999995:
-        q0, q1, q2, q3 = (a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]),
-                          a[2] + t * (b[2] - a[2]), a[3] + t * (b[3] - a[3]))
-    else:
-        th = math.acos(d)
-        s = math.sin(th)
-        wa, wb = math.sin((1 - t) * th) / s, math.sin(t * th) / s
-        q0, q1, q2, q3 = wa * a[0] + wb * b[0], wa * a[1] + wb * b[1], wa * a[2] + wb * b[2], wa * a[3] + wb * b[3]
-    n = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
-    return (q0 / n, q1 / n, q2 / n, q3 / n)
-
-
-def quat_rotate_towards(q: Quat, target_dir: Vec, max_angle_rad: float) -> Quat:
-    """Turn ``q`` about a world-fixed axis so its tool z moves towards ``target_dir`` by at most
-    ``max_angle_rad`` (the minimal rotation, as the chapter's rotation about a fixed axis)."""
-    z = tool_z(q)
-    cx = z[1] * target_dir[2] - z[2] * target_dir[1]
-    cy = z[2] * target_dir[0] - z[0] * target_dir[2]
-    cz = z[0] * target_dir[1] - z[1] * target_dir[0]
-    dot = z[0] * target_dir[0] + z[1] * target_dir[1] + z[2] * target_dir[2]
-    sn = math.sqrt(cx * cx + cy * cy + cz * cz)
-    angle = math.atan2(sn, dot)
-    if angle < 1e-9:
-        return q
-    if sn < 1e-12:  # opposite: any axis orthogonal to z
-        cx, cy, cz = (1.0, 0.0, 0.0) if abs(z[0]) < 0.9 else (0.0, 1.0, 0.0)
-    return quat_mul(quat_axis_angle((cx, cy, cz), min(angle, max_angle_rad)), q)
 
 
 # --- exact distances (box frame) ------------------------------------------------------------

@@ -26,11 +26,7 @@ from typing import List, Optional, Sequence, Tuple, Union
 import numpy as np
 
 from ..box import Box
-from ..transforms import wpr_from_rotation
-from .clearance import (
-    ClearanceModel,
-    Tool,
-    Workspace,
+from ..transforms import (
     matrix_from_quat,
     quat_angle,
     quat_from_pose,
@@ -38,7 +34,9 @@ from .clearance import (
     quat_rotate_towards,
     quat_slerp,
     tool_z,
+    wpr_from_rotation,
 )
+from .clearance import ClearanceModel, Tool, Workspace
 from .fll import load_fll
 from .fuzzy import Engine, FuzzyConfigError, Trapezoid, Triangle
 

@@ -20,8 +20,8 @@ from typing import List, Tuple
 import numpy as np
 
 from ..box import Box
-from ..transforms import pose_from_matrix, rot_x, rot_z
-from .clearance import ClearanceModel, Tool, Workspace, quat_from_pose
+from ..transforms import pose_from_matrix, quat_from_pose, rot_x, rot_z
+from .clearance import ClearanceModel, Tool, Workspace
 
 __all__ = ["Scene", "random_scene", "scene_suite"]
 

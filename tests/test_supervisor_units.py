@@ -18,7 +18,7 @@ from assys.robot import ArmKinematics
 from assys.robot.motion import MotionEngine, Target
 from assys.run_config import ConfigError, ConfigWatcher, load_cell_config
 from assys.supervisor import ALLOWED, EventLog, State, SupervisorConfig, Timings
-from assys.supervisor.arm_eraser import ArmEraser, capsule_mask
+from assys.perception.arm_mask import ArmEraser, box_meets_arm, capsule_mask
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "docs" / "cell.example.toml"
 
@@ -195,6 +195,18 @@ def test_eraser_replaces_only_masked_pixels_with_the_plate():
         assert m[0:5, 0:10].all()
         assert np.all(e[m > 0] == 7) and np.all(e[m == 0] == 200)
         assert np.all(f == 200)  # inputs untouched
+
+
+def test_box_meets_arm_only_where_the_arm_mask_touches_the_projected_box():
+    from assys.sim import default_rig
+
+    cam = default_rig().cameras[0]
+    box = Box.on_floor(800.0, 0.0, (200.0, 200.0, 200.0), 0.0)
+    over = capsule_mask(cam, [(np.array([750.0, 0.0, 260.0]), np.array([850.0, 0.0, 260.0]), 30.0)], 0.0)
+    away = capsule_mask(cam, [(np.array([1300.0, 600.0, 300.0]), np.array([1400.0, 600.0, 300.0]), 30.0)], 0.0)
+    assert box_meets_arm(cam, box.corners(), over)
+    assert not box_meets_arm(cam, box.corners(), away)
+    assert not box_meets_arm(cam, box.corners(), np.zeros_like(over))
 
 
 def _bare_supervisor(program):

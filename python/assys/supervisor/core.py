@@ -1,7 +1,7 @@
 """The supervisor: the loop that owns the cell, from camera sets to robot commands.
 
 Owns :class:`Supervisor` and :class:`SupervisorConfig`. One thread takes every synchronised
-picture set, keeps the arm out of it (:mod:`.arm_eraser`), watches it, and runs the state
+picture set, keeps the arm out of it (:mod:`assys.perception.arm_mask`), watches it, and runs the state
 machine of :mod:`.states`: MONITORING -> OBSTACLE (hold) -> RECONSTRUCT -> PLAN -> AVOID ->
 RESUME, and FAULT on anything unexpected. Data flows one way (cameras -> perception ->
 avoidance -> robot); the supervisor is the only place that knows them all.
@@ -23,7 +23,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable, Optional
 
-import cv2
 import numpy as np
 
 from ..avoidance import AvoidanceConfig, Tool, plan_avoidance
@@ -31,10 +30,10 @@ from ..avoidance.clearance import segment_box_distance
 from ..box import Box
 from ..config_tables import check_known_keys, dataclass_keys
 from ..perception import ObstacleDetector, PerceptionConfig
+from ..perception.arm_mask import ArmEraser, box_meets_arm
 from ..robot.kinematics import ArmKinematics, UnreachableError
 from ..robot.link import EventKind, RobotLinkError
 from ..robot.motion import interpolate_pose
-from .arm_eraser import ArmEraser
 from .overlays import draw_view, encode_jpeg
 from .states import ALLOWED, EventLog, IllegalTransition, State
 from .timings import Timings
@@ -797,14 +796,6 @@ class Supervisor:
         for v, view in enumerate(watch.views):
             if view.moving_fraction <= threshold:
                 continue
-            cam = self._cams[v]
-            px = cam.project(corners)
-            if masks is None or not np.all(np.isfinite(px)):
-                return True
-            hull = cv2.convexHull(np.round(px).astype(np.int32))
-            region = np.zeros_like(masks[v])
-            cv2.fillConvexPoly(region, hull, 1)
-            region = cv2.dilate(region, np.ones((15, 15), np.uint8))
-            if not np.any(region & masks[v]):
+            if masks is None or not box_meets_arm(self._cams[v], corners, masks[v]):
                 return True
         return False

@@ -1,6 +1,7 @@
 """Keeps the robot arm out of what the watcher sees.
 
-Owns :class:`ArmEraser`. The watcher compares every picture with a background model of the empty
+Owns :class:`ArmEraser`, :func:`capsule_mask` and :func:`box_meets_arm` (does the known box
+touch the arm's mask in a view, so that motion there may be the arm passing over it). The watcher compares every picture with a background model of the empty
 cell; the arm moves through the pictures all the time, and a foreground mask alone is not enough:
 the watcher's background update would slowly absorb the arm and leave "ghosts" where it stood.
 So the arm's pixels (its link capsules at the current joints, projected into each view and
@@ -21,7 +22,7 @@ from typing import Optional, Sequence
 import cv2
 import numpy as np
 
-__all__ = ["ArmEraser", "capsule_mask"]
+__all__ = ["ArmEraser", "box_meets_arm", "capsule_mask"]
 
 
 def capsule_mask(camera, segments, margin_px: float, samples: int = 12) -> np.ndarray:
@@ -125,3 +126,37 @@ class ArmEraser:
             cv2.copyTo(plate, mask, erased)  # in place: erased[mask != 0] = plate[mask != 0]
             out.append(erased)
         return out
+
+
+def box_meets_arm(camera, corners_world, arm_mask, dilate_px: int = 15) -> bool:
+    """Whether the projected box touches the arm's mask in one view.
+
+    The convex hull of the box's projected corners, dilated by a ``dilate_px`` square, is
+    tested against ``arm_mask``. Motion in a view where this is True may be the arm passing
+    over the box rather than the box moving.
+
+    Parameters
+    ----------
+    camera : Camera
+        The calibrated view.
+    corners_world : array-like, shape (8, 3)
+        The box's corners, world frame, mm.
+    arm_mask : ndarray, uint8, shape (H, W)
+        Non-zero where the arm is (:meth:`ArmEraser.recent_arm_masks`).
+    dilate_px : int
+        Side of the square the hull is dilated by, px.
+
+    Returns
+    -------
+    bool
+        False when the corners do not all project (behind the camera): nothing is known, so
+        motion there must count.
+    """
+    px = camera.project(np.asarray(corners_world, float))
+    if not np.all(np.isfinite(px)):
+        return False
+    hull = cv2.convexHull(np.round(px).astype(np.int32))
+    region = np.zeros_like(arm_mask)
+    cv2.fillConvexPoly(region, hull, 1)
+    region = cv2.dilate(region, np.ones((dilate_px, dilate_px), np.uint8))
+    return bool(np.any(region & arm_mask))

@@ -8,6 +8,7 @@ void register_epipolar(py::module_& m);
 void register_triangulation(py::module_& m);
 void register_corners(py::module_& m);
 void register_matching(py::module_& m);
+void register_clearance(py::module_& m);
 
 PYBIND11_MODULE(_core, m) {
   m.doc() = "assys C++ core: camera model, epipolar geometry, triangulation, CSS corners, matching";
@@ -17,4 +18,5 @@ PYBIND11_MODULE(_core, m) {
   register_triangulation(m);
   register_corners(m);
   register_matching(m);
+  register_clearance(m);
 }

@@ -1,0 +1,121 @@
+// Bindings for assys/clearance.hpp: the clearance certificate under assys.avoidance.clearance.
+// Poses cross as tuples of floats (TCP (x, y, z) mm, quaternion (w, x, y, z)); the Python
+// ClearanceModel subclasses this one and adds validation and the documented API. The GIL is
+// released around the certificate and the batch calls; the O(100 ns) single-pose queries keep
+// it (releasing costs as much as the work, and a reacquire can wait a whole switch interval
+// when another thread runs Python).
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include <string>
+#include <tuple>
+#include <vector>
+
+#include "assys/clearance.hpp"
+
+namespace py = pybind11;
+
+namespace {
+
+using BoxSpec = std::tuple<assys::Vec3, assys::Vec3, double>;  // centre (mm), size (mm), yaw (deg)
+
+void checkIndex(const assys::ClearanceModel& m, int k, int limit, const char* what) {
+  if (k < 0 || k >= limit)
+    throw py::index_error(std::string(what) + " index must be in [0, " + std::to_string(limit) + "), got " +
+                          std::to_string(k));
+}
+
+}  // namespace
+
+void register_clearance(py::module_& m) {
+  py::class_<assys::ClearanceModel>(m, "ClearanceModel",
+                                    "C++ core of assys.avoidance.clearance.ClearanceModel (use that class).")
+      .def(py::init([](const std::vector<BoxSpec>& boxes, double tool_length_mm, double tool_radius_mm,
+                       double clearance_mm, double floor_z_mm, double floor_clearance_mm, double reach_mm,
+                       double shoulder_height_mm, double wrist_offset_mm) {
+             std::vector<assys::ZBox> zboxes;
+             for (const auto& [center, size, yaw] : boxes) zboxes.push_back(assys::makeZBox(center, size, yaw));
+             assys::CapsuleTool tool{tool_length_mm, tool_radius_mm};
+             assys::CellWorkspace ws{floor_z_mm, floor_clearance_mm, reach_mm, shoulder_height_mm, wrist_offset_mm};
+             return assys::ClearanceModel(std::move(zboxes), tool, clearance_mm, ws);
+           }),
+           py::arg("boxes"), py::arg("tool_length_mm"), py::arg("tool_radius_mm"), py::arg("clearance_mm"),
+           py::arg("floor_z_mm"), py::arg("floor_clearance_mm"), py::arg("reach_mm"), py::arg("shoulder_height_mm"),
+           py::arg("wrist_offset_mm"))
+      .def(
+          "motion_is_clear",
+          [](const assys::ClearanceModel& self, const assys::Vec3& p0, const assys::Quat& q0, const assys::Vec3& p1,
+             const assys::Quat& q1, double resolution_mm, int max_evaluations) {
+            assys::MotionCertificate r;
+            {
+              py::gil_scoped_release nogil;
+              r = self.motionIsClear(p0, q0, p1, q1, resolution_mm, max_evaluations);
+            }
+            return py::make_tuple(r.clear, r.reason);
+          },
+          py::arg("p0"), py::arg("q0"), py::arg("p1"), py::arg("q1"), py::arg("resolution_mm") = 0.02,
+          py::arg("max_evaluations") = 4000,
+          "Certify the straight-line, slerp-orientation motion (p0, q0) -> (p1, q1): (ok, reason).")
+      .def(
+          "slack",
+          [](const assys::ClearanceModel& self, int k, const assys::Vec3& p, const assys::Vec3& z, bool exact) {
+            checkIndex(self, k, self.numConstraints(), "constraint");
+            return self.slack(k, p, z, exact);
+          },
+          py::arg("k"), py::arg("p"), py::arg("z"), py::arg("exact") = true,
+          "Slack (mm) of constraint k, TCP p, tool z axis z (exact=False: a cheap lower bound for boxes).")
+      .def(
+          "pose_slacks",
+          [](const assys::ClearanceModel& self, const assys::Vec3& p, const assys::Quat& q) {
+            return self.poseSlacks(p, q);
+          },
+          py::arg("p"), py::arg("q"), "Exact slack of every constraint at one pose (boxes, floor, reach).")
+      .def(
+          "box_clearance",
+          [](const assys::ClearanceModel& self, const assys::Vec3& p, const assys::Quat& q) {
+            return self.boxClearance(p, q);
+          },
+          py::arg("p"), py::arg("q"), "Distance (mm) between the capsule surface and the nearest box (inf: none).")
+      .def(
+          "min_box_clearance",
+          [](const assys::ClearanceModel& self, const std::vector<assys::Vec3>& points,
+             const std::vector<assys::Quat>& quats) {
+            if (points.size() != quats.size())
+              throw py::value_error("need one quaternion per point, got " + std::to_string(quats.size()) + " for " +
+                                    std::to_string(points.size()) + " points");
+            py::gil_scoped_release nogil;
+            return self.minBoxClearance(points, quats);
+          },
+          py::arg("points"), py::arg("quats"), "Smallest box_clearance over the poses (inf without boxes).")
+      .def(
+          "nearest_box",
+          [](const assys::ClearanceModel& self, const assys::Vec3& p) {
+            const auto [k, gap] = self.nearestBox(p);
+            return py::make_tuple(k, gap);
+          },
+          py::arg("p"), "(index, gap): the box whose grown surface is nearest to p, and that gap (-1, inf: none).")
+      .def(
+          "box_point_distance",
+          [](const assys::ClearanceModel& self, int k, const assys::Vec3& p) {
+            checkIndex(self, k, self.numBoxes(), "box");
+            return assys::pointBoxDistance(self.box(k), p);
+          },
+          py::arg("k"), py::arg("p"), "Distance (mm) of the world point p to box k (0 inside).")
+      .def(
+          "box_segment_distance",
+          [](const assys::ClearanceModel& self, int k, const assys::Vec3& p0, const assys::Vec3& p1) {
+            checkIndex(self, k, self.numBoxes(), "box");
+            return assys::segmentBoxDistance(self.box(k), p0, p1);
+          },
+          py::arg("k"), py::arg("p0"), py::arg("p1"), "Exact distance (mm) of the world segment p0 p1 to box k.")
+      .def_property_readonly("n_constraints", &assys::ClearanceModel::numConstraints)
+      .def_property_readonly("required", &assys::ClearanceModel::required)
+      .def_property_readonly("wrist_lever", &assys::ClearanceModel::wristLever);
+
+  m.def(
+      "segment_box_distance",
+      [](const assys::Vec3& p0, const assys::Vec3& p1, const assys::Vec3& center_mm, const assys::Vec3& size_mm,
+         double yaw_deg) { return assys::segmentBoxDistance(assys::makeZBox(center_mm, size_mm, yaw_deg), p0, p1); },
+      py::arg("p0"), py::arg("p1"), py::arg("center_mm"), py::arg("size_mm"), py::arg("yaw_deg"),
+      "Exact distance (mm) between the world segment p0 p1 and a z-rotated box (0 when they meet).");
+}

@@ -177,3 +177,38 @@ def test_certificate_is_never_optimistic_against_dense_sampling():
             assert worst >= -1e-6
     # the random set exercises both outcomes
     assert rejected_with_violation > 20 and accepted > 20
+
+
+def test_model_rejects_what_is_not_a_scene():
+    box = Box.on_floor(900, 0, (200, 300, 400))
+    with pytest.raises(ValueError, match=r"boxes\[1\] must be an assys.Box"):
+        ClearanceModel([box, (900, 0, 200)], Tool(), 20.0, Workspace())
+    with pytest.raises(ValueError, match="clearance_mm must be finite and >= 0"):
+        ClearanceModel([box], Tool(), -1.0, Workspace())
+    with pytest.raises(ValueError, match="tool must be a Tool"):
+        ClearanceModel([box], None, 20.0, Workspace())
+    with pytest.raises(ValueError, match="p1 must be 3 finite numbers"):
+        segment_box_distance((0, 0, 0), (1, float("nan"), 0), box)
+    with pytest.raises(ValueError, match="box must be an assys.Box"):
+        segment_box_distance((0, 0, 0), (1, 0, 0), "box")
+
+
+def test_non_finite_motion_never_passes():
+    model = ClearanceModel([Box.on_floor(900, 0, (200, 300, 400))], Tool(), 20.0, Workspace())
+    q = quat_from_pose((0, 0, 0, 180, 0, 0))
+    assert model.motion_is_clear((600.0, -400.0, 700.0), q, (650.0, -400.0, 700.0), q)[0]
+    for bad in ((650.0, float("nan"), 700.0), (float("inf"), -400.0, 700.0)):
+        ok, reason = model.motion_is_clear((600.0, -400.0, 700.0), q, bad, q)
+        assert not ok and reason
+
+
+def test_nearest_box_and_box_distances_in_the_world_frame():
+    boxes = [Box.on_floor(900, 0, (200, 200, 400), yaw_deg=45), Box.on_floor(500, 0, (200, 200, 400))]
+    model = ClearanceModel(boxes, Tool(radius_mm=25), 20.0, Workspace())
+    k, gap = model.nearest_box((650.0, 0.0, 200.0))
+    assert k == 1 and gap == pytest.approx(50.0 - 45.0)
+    # the yawed box's corner points along world x: 100 sqrt(2) from its centre
+    assert model.box_point_distance(0, (1200.0, 0.0, 200.0)) == pytest.approx(300 - 100 * math.sqrt(2))
+    assert model.box_segment_distance(0, (900.0, -500.0, 200.0), (900.0, 500.0, 200.0)) == 0.0
+    with pytest.raises(IndexError):
+        model.box_point_distance(2, (0.0, 0.0, 0.0))

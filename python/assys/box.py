@@ -2,11 +2,17 @@
 
 A :class:`Box` is a rectangular parallelepiped rotated about the world z axis only, the shape
 of the chapter's foam obstacle standing on the floor. World frame = robot base frame, mm.
+The box owns its frame (origin at the centre, axes along its edges): arrays go through
+:meth:`Box.to_box_frame`, single points and directions through the plain-float
+:meth:`Box.box_from_world_point`, :meth:`Box.box_from_world_direction` and
+:meth:`Box.world_from_box_direction` (the planner's per-step path).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from typing import Tuple
 
 import numpy as np
 
@@ -50,6 +56,11 @@ class Box:
         object.__setattr__(self, "center_mm", center)
         object.__setattr__(self, "size_mm", size)
         object.__setattr__(self, "yaw_deg", float(self.yaw_deg))
+        # plain floats of the frame for the one-point methods (no numpy per call)
+        yaw = math.radians(self.yaw_deg)
+        object.__setattr__(self, "_frame", (float(center[0]), float(center[1]), float(center[2]),
+                                            math.cos(yaw), math.sin(yaw)))
+        object.__setattr__(self, "_half", (float(size[0]) / 2.0, float(size[1]) / 2.0, float(size[2]) / 2.0))
 
     @classmethod
     def on_floor(cls, x_mm: float, y_mm: float, size_mm, yaw_deg: float = 0.0, floor_z_mm: float = 0.0) -> "Box":
@@ -69,6 +80,27 @@ class Box:
         """World points (N, 3) expressed in the box frame (N, 3)."""
         pts = np.asarray(points_world, dtype=float)
         return (pts - self.center_mm) @ rot_z(self.yaw_deg)
+
+    @property
+    def half_size_mm(self) -> Tuple[float, float, float]:
+        """Half edge lengths ``(hx, hy, hz)``, mm, plain floats."""
+        return self._half
+
+    def box_from_world_point(self, p) -> Tuple[float, float, float]:
+        """One world point ``(x, y, z)`` (mm) in the box frame, as plain floats."""
+        cx, cy, cz, c, s = self._frame
+        dx, dy = p[0] - cx, p[1] - cy
+        return (c * dx + s * dy, -s * dx + c * dy, p[2] - cz)
+
+    def box_from_world_direction(self, v) -> Tuple[float, float, float]:
+        """One world direction (3,) in the box frame (rotation only), as plain floats."""
+        c, s = self._frame[3], self._frame[4]
+        return (c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2])
+
+    def world_from_box_direction(self, v) -> Tuple[float, float, float]:
+        """One box-frame direction (3,) in the world frame (rotation only), as plain floats."""
+        c, s = self._frame[3], self._frame[4]
+        return (c * v[0] - s * v[1], s * v[0] + c * v[1], v[2])
 
     def corners(self) -> np.ndarray:
         """The 8 corners (8, 3), world frame: bottom four counter-clockwise, then the top four."""

@@ -463,21 +463,25 @@ def plan_avoidance(start_pose, goal_pose, obstacles: Sequence[Box], tool: Option
     reach_corner = cfg.workspace.reach_mm - model.wrist_lever
     corner_cache = {}
 
-    def corner_reach(g) -> Tuple[bool, bool, bool, bool]:
+    def corner_reach(k: int) -> Tuple[bool, bool, bool, bool]:
         # a side route holds the tool level, pointing at the side: the wrist then sits a whole
         # lever further out, so a corner beyond reach - lever cannot be passed that way
-        ok = corner_cache.get(g.index)
+        ok = corner_cache.get(k)
         if ok is None:
-            hx, hy = g.hx + req, g.hy + req
+            box = boxes[k]
+            bhx, bhy, _ = box.half_size_mm
+            hx, hy = bhx + req, bhy + req
+            bx, by = float(box.center_mm[0]), float(box.center_mm[1])
             flags = []
             for cx, cy in ((hx, -hy), (hx, hy), (-hx, hy), (-hx, -hy)):
-                wx, wy, _ = g.world_dir((cx, cy, 0.0))
-                flags.append(math.hypot(g.cx + wx, g.cy + wy) <= reach_corner)
+                wx, wy, _ = box.world_from_box_direction((cx, cy, 0.0))
+                flags.append(math.hypot(bx + wx, by + wy) <= reach_corner)
             ok = tuple(flags)
-            corner_cache[g.index] = ok
+            corner_cache[k] = ok
         return ok
 
     lever = tool.length_mm
+    motion_is_clear, nearest_box = model.motion_is_clear, model.nearest_box  # bound once: the inner loop
     best_metric = math.dist(p, pg) + lever * quat_angle(q, qg)
     since_best = 0
     n_in = len(ENGINE_INPUTS)
@@ -501,27 +505,25 @@ def plan_avoidance(start_pose, goal_pose, obstacles: Sequence[Box], tool: Option
                 continue
 
         # governing box: the one whose grown surface is nearest to the TCP
-        gov, gov_gap = None, math.inf
-        for g in model.boxes:
-            gap = g.point_dist(g.local(p)) - req
-            if gap < gov_gap:
-                gov, gov_gap = g, gap
-        if gov is not None and gov_gap <= cfg.influence_mm:
-            u, ug = gov.local(p), gov.local(pg)
-            hx, hy, hz = gov.hx + req, gov.hy + req, gov.hz + req
+        k_gov, gov_gap = nearest_box(p)
+        if k_gov >= 0 and gov_gap <= cfg.influence_mm:
+            gov = boxes[k_gov]
+            u, ug = gov.box_from_world_point(p), gov.box_from_world_point(pg)
+            ghx, ghy, ghz = gov.half_size_mm
+            hx, hy, hz = ghx + req, ghy + req, ghz + req
             # the straight TCP-goal line against the box, relative to the goal's own gap (up to
             # 10 mm): < 0 when the line runs closer to the box than the goal itself does
-            line_gap = gov.segment_dist(u, (ug[0] - u[0], ug[1] - u[1], ug[2] - u[2])) - req \
-                - min(gov.point_dist(ug) - req, _LINE_SLACK)
+            line_gap = model.box_segment_distance(k_gov, p, pg) - req \
+                - min(model.box_point_distance(k_gov, pg) - req, _LINE_SLACK)
             if line_gap < 0.0:
-                top_len, ccw_len, cw_len = route_lengths(u, ug, hx, hy, hz, corner_reach(gov))
+                top_len, ccw_len, cw_len = route_lengths(u, ug, hx, hy, hz, corner_reach(k_gov))
                 way_top, way_turn = top_len - min(ccw_len, cw_len), cw_len - ccw_len
             else:  # the way inputs only matter while the line is blocked (line_gap < 0)
                 way_top = way_turn = 0.0
             raw = (ug[0] - u[0], ug[1] - u[1], ug[2] - u[2],
                    u[0] - hx, -u[0] - hx, u[1] - hy, -u[1] - hy, abs(u[0]) - hx, abs(u[1]) - hy, u[2] - hz,
                    gov_gap, line_gap, way_top, way_turn)
-            to_world = gov.world_dir
+            to_world = gov.world_from_box_direction
         else:
             raw = (pg[0] - p[0], pg[1] - p[1], pg[2] - p[2]) + (_FAR,) * 9 + (0.0, 0.0)
             to_world = None
@@ -582,7 +584,7 @@ def plan_avoidance(start_pose, goal_pose, obstacles: Sequence[Box], tool: Option
                 cp, cq = p, q_new
             if math.dist(cp, p) < 1e-9 and quat_angle(cq, q) < 1e-9:
                 continue
-            ok, why = model.motion_is_clear(p, q, cp, cq)
+            ok, why = motion_is_clear(p, q, cp, cq)
             if ok:
                 accepted = (cp, cq)
                 if rank in (1, 2):
@@ -670,17 +672,8 @@ def _build_plan(points, quats, reached, reason, model, cfg, tool, boxes, start, 
                 for a, b, r in zip(points, points[1:], rot_rows)]
     inc = np.array(inc_rows, dtype=float).reshape(len(points) - 1, 5)
     rot = np.array(rot_rows, dtype=float).reshape(len(points) - 1, 3)
-    # exact minimum capsule-to-box distance over the waypoints; the sphere bound prunes far poses
-    best = math.inf
-    nb = len(model.boxes)
-    for p, q in zip(points, quats):
-        z = tool_z(q)
-        for k in range(nb):
-            lb = model.slack(k, p, z, exact=False) + model.clearance_mm
-            if lb < best:
-                v = model.exact_slack(k, p, z) + model.clearance_mm
-                if v < best:
-                    best = v
+    # exact minimum capsule-to-box distance over the waypoints
+    best = model.min_box_clearance(points, quats)
     return AvoidancePlan(waypoints=poses, commands=poses[idx], command_indices=np.asarray(idx, dtype=int),
                          increments=inc, reached=reached, reason=reason, min_clearance_mm=float(best),
                          tool=tool, obstacles=tuple(boxes), start_pose=start, goal_pose=goal,

@@ -24,6 +24,11 @@ from .cell import (
 from .ground_truth import GroundTruth, ground_truth
 from .renderer import Renderer, RenderOptions
 from .scene import Capsule, CellScene, ObstacleMotion, Solid, random_scene
+from .shapes import Cylinder, Obstacle, Prism  # issue 12: shapes, materials, floors, lights
+from .materials import FLOOR_GREY, Label, Material, Tape
+from .floors import Floor, PaintedLine
+from .lighting import Exposure, Light, Lighting
+from .ground_truth import ObstacleTruth, occupancy_truth, true_obstacles, view_truth
 
 __all__ = [
     "Box",
@@ -44,6 +49,8 @@ __all__ = [
     "WORKSPACE_MAX_MM",
     "OBSTACLE_REGION_MIN_MM",
     "OBSTACLE_REGION_MAX_MM",
+    "Cylinder", "Prism", "Obstacle", "Material", "Tape", "Label", "FLOOR_GREY", "Floor", "PaintedLine",
+    "Light", "Lighting", "Exposure", "ObstacleTruth", "occupancy_truth", "true_obstacles", "view_truth",
 ]
 
 

@@ -11,6 +11,7 @@ culled. The floor for a camera is precomputed once (a remap table), so a frame c
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -19,7 +20,7 @@ from ..box import Box
 from ..geometry import Camera
 from .scene import ARM_BGR, CellScene
 
-__all__ = ["RenderOptions", "Renderer"]
+__all__ = ["RenderOptions", "Renderer", "ViewTruth"]
 
 _LIGHT_DIR = np.array([0.35, -0.25, 0.90]) / np.linalg.norm([0.35, -0.25, 0.90])  # towards the light
 _AMBIENT = 0.45
@@ -67,6 +68,13 @@ def _floor_texture(seed: int, size_px: int = 1024) -> np.ndarray:
     return np.clip(tint, 0, 255).astype(np.uint8)
 
 
+@lru_cache(maxsize=4)
+def _floor_texture_cached(seed: int) -> np.ndarray:
+    texture = _floor_texture(seed)
+    texture.setflags(write=False)
+    return texture
+
+
 _SUPERSAMPLE = 8
 
 
@@ -111,8 +119,10 @@ class Renderer:
         self.cameras = list(cameras)
         self.options = options
         self._rng = np.random.default_rng(seed)
-        self._texture = _floor_texture(seed)
+        self._seed = seed
+        self._texture = _floor_texture_cached(seed)
         self._floor_cache: dict[int, np.ndarray] = {}
+        self._rt = _RayTracerCache()
         # A bank of noise frames, drawn once: per-frame Gaussian sampling would cost more than the render.
         if options.noise_sigma > 0:
             h, w = self.cameras[0].image_size[1], self.cameras[0].image_size[0]
@@ -183,6 +193,8 @@ class Renderer:
     # -- frames -----------------------------------------------------------------------------
     def render(self, scene: CellScene, index: int) -> np.ndarray:
         """The view of camera ``index`` (BGR uint8, height x width x 3)."""
+        if scene.uses_raytracer:
+            return self._finish(self._render_rt(scene, index))
         cam = self.cameras[index]
         floor = self._floor(index)
         img = floor.copy() if scene.light_gain == 1.0 else cv2.convertScaleAbs(floor, alpha=scene.light_gain)
@@ -207,6 +219,234 @@ class Renderer:
         """One view per camera."""
         return [self.render(scene, i) for i in range(len(self.cameras))]
 
+    # -- ray-cast path (scenes with materials, shapes, floors, lights, exposure, jitter) --------
+    def _geometry(self, index: int) -> "_CameraRays":
+        g = self._rt.geometry.get(index)
+        if g is None:
+            g = _CameraRays.build(self.cameras[index])
+            self._rt.geometry[index] = g
+        return g
+
+    def _world_floor(self, floor) -> "_WorldFloor":
+        wf = self._rt.floors.get(floor)
+        if wf is None:
+            from .floors import floor_texture
+
+            hits = [self._geometry(i).hits for i in range(len(self.cameras))]
+            pts = np.vstack([h[np.isfinite(h[..., 0])] for h in hits])
+            lo = np.maximum(pts.min(axis=0) - 100.0, -8000.0)
+            hi = np.minimum(pts.max(axis=0) + 100.0, 8000.0)
+            texel = self.TEXEL_MM
+            x0, y0 = (np.floor(lo / texel) * texel).tolist()
+            nx, ny = (int(v) for v in np.ceil((hi - [x0, y0]) / texel) + 2)
+            tex, mean = floor_texture(floor, self._seed, x0, y0, nx, ny, texel)
+            wf = _WorldFloor(tex, x0, y0, texel, mean, (x0, y0, x0 + nx * texel, y0 + ny * texel))
+            self._rt.floors[floor] = wf
+        return wf
+
+    def floor_mean_bgr(self, floor=None) -> np.ndarray:
+        """Mean colour (3,) of a floor's unpainted texture: what ``materials.FLOOR_GREY`` means."""
+        from .floors import Floor
+
+        return self._world_floor(floor if floor is not None else Floor()).mean_bgr.copy()
+
+    def _floor_image(self, index: int, wf: "_WorldFloor", hits: np.ndarray, cache: bool) -> np.ndarray:
+        key = (index, id(wf))
+        if cache and key in self._rt.floor_images:
+            return self._rt.floor_images[key]
+        mx = ((hits[..., 0] - wf.x0) / wf.texel).astype(np.float32)
+        my = ((hits[..., 1] - wf.y0) / wf.texel).astype(np.float32)
+        bad = ~np.isfinite(mx)
+        mx[bad], my[bad] = -1e6, -1e6
+        img = cv2.remap(wf.texture, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT).astype(np.float32)
+        if cache:
+            self._rt.floor_images[key] = img
+        return img
+
+    def _scene_state(self, scene: CellScene):
+        """Per-scene work shared by the views: compiled items and the floor shadows."""
+        st = self._rt.scene_state
+        if st is not None and st[0] is scene:
+            return st[1]
+        from .floors import Floor
+        from .lighting import floor_shadow
+        from .raytrace import compile_scene, hulls_for_shadows
+
+        items, objects = compile_scene(scene)
+        floor = scene.floor if scene.floor is not None else Floor()
+        wf = self._world_floor(floor)
+        shadows = []
+        if scene.lighting is not None and scene.lighting.lights:
+            hulls = hulls_for_shadows(items)
+            shadows = [floor_shadow(light, hulls, wf.extent) for light in scene.lighting.lights]
+        state = (items, objects, wf, shadows)
+        self._rt.scene_state = (scene, state)
+        return state
+
+    def _floor_light(self, index: int, lighting, shadows, hits: np.ndarray):
+        """Floor illumination factor E/E_ref (H, W) and the shadowed/unshadowed ratio (H, W)."""
+        g = self._geometry(index)
+        unshadowed = np.full(hits.shape[:2], lighting.ambient, np.float32)
+        lit = unshadowed.copy()
+        for k, light in enumerate(lighting.lights):
+            key = (index, light)
+            direct = self._rt.floor_direct.get(key)
+            if direct is None:
+                pts = np.column_stack([g.hits.reshape(-1, 2), np.zeros(g.hits.shape[0] * g.hits.shape[1])])
+                ok = np.isfinite(pts[:, 0])
+                d = np.zeros(len(pts), np.float32)
+                up = np.tile([0.0, 0.0, 1.0], (int(ok.sum()), 1))
+                d[ok] = lighting.direct(k, pts[ok], up)
+                direct = d.reshape(hits.shape[:2])
+                self._rt.floor_direct[key] = direct
+            unshadowed += direct
+            sh = shadows[k]
+            if sh is None:
+                lit += direct
+                continue
+            mx = ((hits[..., 0] - sh.x0_mm) / sh.res_mm).astype(np.float32)
+            my = ((hits[..., 1] - sh.y0_mm) / sh.res_mm).astype(np.float32)
+            bad = ~np.isfinite(mx)
+            mx[bad], my[bad] = -1e6, -1e6
+            occ = cv2.remap(sh.occlusion, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            lit += direct * (1.0 - occ)
+        ref = lighting.reference
+        return lit / ref, lit / unshadowed
+
+    def _cast_view(self, scene: CellScene, index: int, jitter):
+        """Pass 1: one ray per pixel centre through every item's projected bounding rectangle.
+
+        Returns the depth-buffer results (t, item, face as H x W) and the rectangles."""
+        cam = self.cameras[index]
+        w, h = cam.image_size
+        g = self._geometry(index)
+        items = self._scene_state(scene)[0]
+        t_buf = np.full((h, w), np.inf)
+        i_buf = np.full((h, w), -1, np.int32)
+        f_buf = np.zeros((h, w), np.int8)
+        rects = []
+        du, dv = jitter
+        for k, it in enumerate(items):
+            rect = _projected_rect(cam, it.lo, it.hi, w, h)
+            rects.append(rect)
+            if rect is None:
+                continue
+            x0, x1, y0, y1 = rect
+            rays = g.rays[y0:y1, x0:x1]
+            if du or dv:
+                rays = rays + du * g.ru[y0:y1, x0:x1] + dv * g.rv[y0:y1, x0:x1]
+            from .shapes import intersect
+
+            t, f = intersect(it.prim, g.origin, rays.reshape(-1, 3))
+            t = t.reshape(y1 - y0, x1 - x0)
+            closer = t < t_buf[y0:y1, x0:x1]
+            t_buf[y0:y1, x0:x1][closer] = t[closer]
+            i_buf[y0:y1, x0:x1][closer] = k
+            f_buf[y0:y1, x0:x1][closer] = f.reshape(t.shape)[closer]
+        return t_buf, i_buf, f_buf, rects
+
+    def _render_rt(self, scene: CellScene, index: int) -> np.ndarray:
+        from .raytrace import first_hits, shade
+
+        cam = self.cameras[index]
+        w, h = cam.image_size
+        g = self._geometry(index)
+        items, _objects, wf, shadows = self._scene_state(scene)
+        du, dv = scene.jitter_for(index)
+        if abs(du) > 0.5 + 1e-9 or abs(dv) > 0.5 + 1e-9:
+            raise ValueError(f"jitter_px must be sub-pixel (|du|, |dv| <= 0.5), got ({du}, {dv}) for view {index}")
+        jittered = bool(du or dv)
+        if jittered:
+            rays_j = g.rays + du * g.ru + dv * g.rv
+            hits = _floor_hits(g.origin, rays_j)
+        else:
+            hits = g.hits
+        floor = self._floor_image(index, wf, hits, cache=not jittered)
+        lighting = scene.lighting
+        if lighting is not None and lighting.lights:
+            factor, _ratio = self._floor_light(index, lighting, shadows, hits)
+            floor = floor * factor[..., None]
+        img = floor.copy()
+        t_buf, i_buf, f_buf, rects = self._cast_view(scene, index, (du, dv))
+        solid = np.flatnonzero(i_buf.ravel() >= 0)
+        fmean = wf.mean_bgr
+        if len(solid):
+            rays = g.rays.reshape(-1, 3)[solid]
+            if jittered:
+                rays = rays + du * g.ru.reshape(-1, 3)[solid] + dv * g.rv.reshape(-1, 3)[solid]
+            rays = rays.astype(np.float64)
+            col, vis = shade(items, g.origin, rays, t_buf.ravel()[solid], i_buf.ravel()[solid], f_buf.ravel()[solid],
+                             lighting, fmean)
+            img.reshape(-1, 3)[solid] = col
+            vis_img = np.ones((h * w, vis.shape[1]), np.float32)
+            vis_img[solid] = vis
+            # Pass 2: pixels on an outline, a face edge or a decal edge get s x s rays.
+            key = np.where(i_buf >= 0, i_buf * 8 + f_buf, -1)
+            edge = _differs_from_neighbours(key)
+            grey = img.max(axis=2)
+            cdiff = _differs_from_neighbours(grey, threshold=10.0) & (i_buf >= 0)
+            edge |= cdiff
+            ys, xs = np.nonzero(edge)
+            self._rt.last_counts = (len(solid), len(ys))
+            if len(ys):
+                s = self.AA_SAMPLES
+                off = (np.arange(s) + 0.5) / s - 0.5
+                ox, oy = (a.ravel() for a in np.meshgrid(off, off))
+                m = len(ys)
+                r0 = g.rays[ys, xs].astype(np.float64)
+                ru = g.ru[ys, xs].astype(np.float64)
+                rv = g.rv[ys, xs].astype(np.float64)
+                sub_rays = (r0[:, None, :] + (ox[None, :, None] + du) * ru[:, None, :]
+                            + (oy[None, :, None] + dv) * rv[:, None, :]).reshape(-1, 3)
+                sub_x = np.repeat(xs, s * s)
+                sub_y = np.repeat(ys, s * s)
+                cand = []
+                for rect in rects:
+                    if rect is None:
+                        cand.append(np.zeros(0, np.int64))
+                        continue
+                    x0, x1, y0, y1 = rect
+                    cand.append(np.flatnonzero((sub_x >= x0) & (sub_x < x1) & (sub_y >= y0) & (sub_y < y1)))
+                t2, i2, f2 = first_hits(items, g.origin, sub_rays, cand)
+                vis2 = np.repeat(vis_img[ys * w + xs], s * s, axis=0)
+                col2, _ = shade(items, g.origin, sub_rays, t2, i2, f2, lighting, fmean, visibility=vis2)
+                floor_px = floor[ys, xs]
+                col2 = col2.reshape(m, s * s, 3)
+                is_floor = (i2 < 0).reshape(m, s * s)
+                col2[is_floor] = np.repeat(floor_px[:, None, :], s * s, axis=1)[is_floor]
+                img[ys, xs] = col2.mean(axis=1)
+        gain = scene.light_gain
+        exposure = scene.exposure_for(index)
+        if exposure is not None:
+            img *= exposure.gain_map(w, h) * gain
+        elif gain != 1.0:
+            img *= gain
+        return np.clip(img + 0.5, 0, 255).astype(np.uint8)
+
+    AA_SAMPLES = 4  # rays per pixel side on edges (16 per edge pixel)
+
+    def view_truth(self, scene: CellScene, index: int) -> "ViewTruth":
+        """What each pixel centre of view ``index`` sees, exactly (the calibrated camera, no
+        jitter): see :class:`ViewTruth`."""
+        from .raytrace import ARM, CATEGORY_NAMES, FLOOR
+
+        _t, i_buf, _f, _r = self._cast_view(scene, index, (0.0, 0.0))
+        items, objects, wf, shadows = self._scene_state(scene)
+        cats = np.array([it.category for it in items] + [FLOOR], np.uint8)
+        objs = np.array([it.object_index for it in items] + [-1], np.int32)
+        category = cats[i_buf]  # i_buf == -1 picks the appended FLOOR entry
+        object_index = objs[i_buf].astype(np.int16)
+        g = self._geometry(index)
+        if scene.lighting is not None and scene.lighting.lights:
+            _factor, ratio = self._floor_light(index, scene.lighting, shadows, g.hits)
+        else:
+            ratio = np.ones(i_buf.shape, np.float32)
+        on_floor = (category == FLOOR) & np.isfinite(g.hits[..., 0])
+        ratio = np.where(on_floor, ratio, 1.0).astype(np.float32)
+        return ViewTruth(category=category, object_index=object_index, shadow_factor=ratio,
+                         shadow=on_floor & (ratio < 0.98), objects=tuple(objects), category_names=CATEGORY_NAMES,
+                         arm=category == ARM)
+
     def _finish(self, img: np.ndarray) -> np.ndarray:
         o = self.options
         if o.blur_sigma > 0:
@@ -220,3 +460,128 @@ class Renderer:
                 raise RuntimeError("JPEG encoding failed")
             img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
         return img
+
+
+# -- ray-caster helpers ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ViewTruth:
+    """Exact per-pixel truth of one view (pixel centres, the calibrated camera).
+
+    category : uint8 (H, W)  what the pixel sees: 0 floor, 1 obstacle, 2 clutter, 3 occluder,
+        4 outside (things beyond the guarded volume), 5 arm (``category_names``)
+    object_index : int16 (H, W)  index into ``objects`` (-1 = floor)
+    objects : tuple of (category, thing)  the scene's objects (Box, Solid, Obstacle, Capsule)
+    shadow_factor : float32 (H, W)  floor brightness with / without cast shadows (1 = unshadowed,
+        1 on solids)
+    shadow : bool (H, W)  floor pixels darkened by a cast shadow by more than 2 %
+    arm : bool (H, W)
+    """
+
+    category: np.ndarray
+    object_index: np.ndarray
+    shadow_factor: np.ndarray
+    shadow: np.ndarray
+    objects: tuple
+    category_names: tuple
+    arm: np.ndarray
+
+    @property
+    def obstacle(self) -> np.ndarray:
+        """bool (H, W): pixels that see a true obstacle (``scene.obstacle`` or ``scene.obstacles``)."""
+        return self.category == 1
+
+    @property
+    def solid(self) -> np.ndarray:
+        """bool (H, W): pixels that see anything but the floor."""
+        return self.category != 0
+
+
+class _RayTracerCache:
+    def __init__(self):
+        self.geometry: dict = {}
+        self.floors: dict = {}
+        self.floor_images: dict = {}
+        self.floor_direct: dict = {}
+        self.scene_state = None
+
+
+@dataclass
+class _WorldFloor:
+    texture: np.ndarray
+    x0: float
+    y0: float
+    texel: float
+    mean_bgr: np.ndarray
+    extent: tuple
+
+
+def _floor_hits(origin: np.ndarray, rays: np.ndarray) -> np.ndarray:
+    """World xy (H, W, 2) where rays from ``origin`` meet the floor z = 0 (NaN: never)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = -origin[2] / rays[..., 2]
+    hit = origin[:2] + s[..., None] * rays[..., :2]
+    hit[~(s > 0)] = np.nan
+    return hit
+
+
+@dataclass
+class _CameraRays:
+    """Per-pixel world ray directions (unit, float32 H x W x 3) at pixel centres, their
+    derivatives per pixel in u and v (for sub-pixel samples), and the floor hits."""
+
+    origin: np.ndarray
+    rays: np.ndarray
+    ru: np.ndarray
+    rv: np.ndarray
+    hits: np.ndarray
+
+    @classmethod
+    def build(cls, cam: Camera) -> "_CameraRays":
+        w, h = cam.image_size
+
+        def rays_at(uu, vv):
+            ideal = cam.undistort_points(np.column_stack([uu.ravel(), vv.ravel()]))
+            r = np.column_stack([ideal, np.ones(len(ideal))]) @ np.linalg.inv(cam.K).T @ cam.R
+            r /= np.linalg.norm(r, axis=1, keepdims=True)
+            return r.reshape(h, w, 3)
+
+        uu, vv = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
+        rays = rays_at(uu, vv)
+        # central differences (one-sided at the border): second-order accurate for the smooth lens
+        ru, rv = np.gradient(rays, axis=1), np.gradient(rays, axis=0)
+        origin = cam.center_world
+        return cls(origin, rays.astype(np.float32), ru.astype(np.float32), rv.astype(np.float32),
+                   _floor_hits(origin, rays))
+
+
+def _projected_rect(cam: Camera, lo: np.ndarray, hi: np.ndarray, w: int, h: int):
+    """Pixel rectangle (x0, x1, y0, y1) (end exclusive) that contains the projection of the box
+    [lo, hi] (edges sampled, so lens curvature is covered) with a 2 px margin; None if outside."""
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    edges = [(a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1]
+    s = np.linspace(0.0, 1.0, 7)[:, None]
+    pts = np.vstack([corners[a] + s * (corners[b] - corners[a]) for a, b in edges])
+    uv = cam.project(pts)
+    if not np.all(np.isfinite(uv)):
+        return (0, w, 0, h)
+    x0 = max(int(np.floor(uv[:, 0].min())) - 2, 0)
+    y0 = max(int(np.floor(uv[:, 1].min())) - 2, 0)
+    x1 = min(int(np.ceil(uv[:, 0].max())) + 3, w)
+    y1 = min(int(np.ceil(uv[:, 1].max())) + 3, h)
+    if x1 <= x0 or y1 <= y0:
+        return None
+    return (x0, x1, y0, y1)
+
+
+def _differs_from_neighbours(a: np.ndarray, threshold: float | None = None) -> np.ndarray:
+    """bool mask: the value differs from one of its 8 neighbours (by more than ``threshold``)."""
+    p = np.pad(a, 1, mode="edge")
+    h, w = a.shape
+    out = np.zeros(a.shape, bool)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            if dx == 0 and dy == 0:
+                continue
+            nb = p[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
+            out |= (nb != a) if threshold is None else (np.abs(nb - a) > threshold)
+    return out

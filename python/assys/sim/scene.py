@@ -14,6 +14,7 @@ import numpy as np
 
 from ..box import Box
 from .cell import OBSTACLE_REGION_MAX_MM, OBSTACLE_REGION_MIN_MM
+from .shapes import Capsule, Obstacle
 
 __all__ = ["Capsule", "Solid", "CellScene", "ObstacleMotion", "random_scene"]
 
@@ -22,21 +23,6 @@ FOAM_BGR = (95, 190, 235)
 CLUTTER_BGR = ((150, 120, 90), (70, 90, 160), (120, 150, 120))
 ARM_BGR = (20, 200, 240)  # FANUC yellow
 OCCLUDER_BGR = (60, 60, 70)
-
-
-@dataclass(frozen=True)
-class Capsule:
-    """A segment ``p0_mm -> p1_mm`` swept by a sphere of ``radius_mm`` (a robot link)."""
-
-    p0_mm: np.ndarray
-    p1_mm: np.ndarray
-    radius_mm: float
-
-    def __post_init__(self):
-        object.__setattr__(self, "p0_mm", np.asarray(self.p0_mm, dtype=float).reshape(3))
-        object.__setattr__(self, "p1_mm", np.asarray(self.p1_mm, dtype=float).reshape(3))
-        if not self.radius_mm > 0:
-            raise ValueError(f"capsule radius must be > 0 mm, got {self.radius_mm}")
 
 
 @dataclass(frozen=True)
@@ -63,6 +49,28 @@ class CellScene:
         The robot arm drawn as capsules, from the kinematics' link segments.
     light_gain : float
         Global illumination factor (1 = nominal); lighting changes in tests.
+
+    The fields below are off by default; a scene that sets any of them is drawn by the ray
+    caster (:mod:`assys.sim.raytrace`), a scene that sets none exactly as before.
+
+    obstacle_material : Material or None
+        How ``obstacle`` looks (cardboard, tape, labels, any colour); None = flat
+        ``obstacle_color_bgr``.
+    obstacles : sequence of Obstacle
+        Further obstacles of any shape (cylinders, prisms, L-shapes, tables, people), each a
+        group of primitives with materials; they are true obstacles for the ground truth.
+    outside : sequence of Obstacle
+        Things outside the guarded volume (a person beside the cell, a shelf): drawn where in
+        view and casting shadows, but not obstacles.
+    floor : Floor or None
+        The floor's look (None = the legacy tiles).
+    lighting : Lighting or None
+        Lamps with cast shadows (None = the legacy directional light without shadows).
+    exposure : Exposure, or one per view, or None
+        The frames' exposure and white balance fields.
+    jitter_px : (2,) or (n_views, 2) or None
+        Sub-pixel camera shake: each view's image formation moves by this image-plane shift
+        (du, dv) in px; the ground truth stays that of the calibrated camera.
     """
 
     obstacle: Box | None = None
@@ -71,6 +79,38 @@ class CellScene:
     occluders: Sequence[Solid] = ()
     arm: Sequence[Capsule] = ()
     light_gain: float = 1.0
+    obstacle_material: object = None
+    obstacles: Sequence[Obstacle] = ()
+    outside: Sequence[Obstacle] = ()
+    floor: object = None
+    lighting: object = None
+    exposure: object = None
+    jitter_px: object = None
+
+    @property
+    def uses_raytracer(self) -> bool:
+        """Whether any of the newer effects is set (the scene is then ray cast)."""
+        return bool(self.obstacle_material is not None or self.obstacles or self.outside or self.floor is not None
+                    or self.lighting is not None or self.exposure is not None or self.jitter_px is not None)
+
+    def background(self) -> "CellScene":
+        """The same cell without its obstacles and arm: what the cameras learn as empty (clutter,
+        occluders, outside things, floor, lighting, exposure and jitter are kept)."""
+        return replace(self, obstacle=None, obstacles=(), arm=())
+
+    def exposure_for(self, view: int):
+        e = self.exposure
+        if e is None or not isinstance(e, (tuple, list)):
+            return e
+        return e[view]
+
+    def jitter_for(self, view: int) -> tuple[float, float]:
+        if self.jitter_px is None:
+            return (0.0, 0.0)
+        j = np.asarray(self.jitter_px, dtype=float)
+        if j.ndim == 2:
+            j = j[view]
+        return float(j[0]), float(j[1])
 
     def with_obstacle(self, obstacle: Box | None) -> "CellScene":
         return replace(self, obstacle=obstacle)

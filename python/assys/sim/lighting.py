@@ -1,0 +1,205 @@
+"""Lights, cast shadows and exposure of the simulated cell.
+
+Illumination model (all lights are lamps above the floor, world frame, mm): at a surface point
+``p`` with unit normal ``n``
+
+    E(p, n) = ambient + sum_k I_k * max(0, n . l_k) * [(d_ref_k / |L_k - p|)^2] * vis_k(p)
+
+where ``l_k`` points from ``p`` to light ``k`` at ``L_k``, the bracket (inverse-square law, only
+for lights with ``falloff``) uses ``d_ref_k``, the light's distance to the reference floor point
+(the workspace centre) and ``vis_k`` the fraction of the light's samples
+(one for a point light, a grid over the rectangle of an area light) that ``p`` sees. A pixel
+shows ``albedo * E / E_ref`` with ``E_ref`` the unshadowed floor's E at the reference point, so
+the floor there looks as it does without lights. A cast shadow therefore darkens the floor by a
+smooth factor with its texture and chroma unchanged.
+
+Floor shadows are drawn in the floor plane: each solid, seen from a light sample, throws the
+convex hull of its points projected onto z = 0; the hulls of all solids are filled into a
+raster (anti-aliased) and averaged over the light's samples (soft shadows), then mapped into
+each camera through its floor-hit table.
+
+:class:`Exposure` is a per-frame gain: global, per channel (white balance) and a smooth
+quadratic field across the image.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+__all__ = ["Light", "Lighting", "Exposure", "random_exposure", "REFERENCE_POINT_MM"]
+
+REFERENCE_POINT_MM = np.array([900.0, 0.0, 0.0])  # the workspace centre on the floor (sim.cell)
+
+
+@dataclass(frozen=True)
+class Light:
+    """A lamp: a point light (``size_mm == (0, 0)``, hard shadows) or a horizontal rectangle of
+    ``size_mm`` (x, y) centred at ``position_mm`` (an area light: soft shadows from ``samples``
+    points on a jittered grid). ``falloff`` adds the inverse-square law (relative to the
+    reference point's distance); without it the lamp acts as a distant (high-bay) one."""
+
+    position_mm: tuple
+    intensity: float = 1.0
+    size_mm: tuple = (0.0, 0.0)
+    samples: int = 25
+    falloff: bool = False
+
+    def __post_init__(self):
+        p = tuple(float(v) for v in self.position_mm)
+        if len(p) != 3 or not all(np.isfinite(p)) or p[2] <= 0:
+            raise ValueError(f"Light position must be 3 finite values above the floor (z > 0), got {self.position_mm!r}")
+        if not self.intensity >= 0:
+            raise ValueError(f"Light intensity must be >= 0, got {self.intensity}")
+        object.__setattr__(self, "position_mm", p)
+        object.__setattr__(self, "size_mm", tuple(float(v) for v in self.size_mm))
+
+    @property
+    def is_point(self) -> bool:
+        return self.size_mm[0] <= 0 and self.size_mm[1] <= 0
+
+    def sample_points(self) -> np.ndarray:
+        """(K, 3) points on the light, deterministic: a stratified grid with fixed jitter."""
+        c = np.array(self.position_mm)
+        if self.is_point:
+            return c[None, :]
+        k = max(1, int(round(np.sqrt(self.samples))))
+        rng = np.random.default_rng(777)
+        g = (np.arange(k) + 0.5) / k - 0.5
+        gx, gy = np.meshgrid(g, g)
+        jit = (rng.random((k * k, 2)) - 0.5) / k
+        uv = np.column_stack([gx.ravel(), gy.ravel()]) + jit
+        return np.column_stack([c[0] + uv[:, 0] * self.size_mm[0], c[1] + uv[:, 1] * self.size_mm[1],
+                                np.full(k * k, c[2])])
+
+
+@dataclass(frozen=True)
+class Lighting:
+    """The cell's lamps and the ambient (sky, reflections) level, in the lights' units."""
+
+    lights: tuple = ()
+    ambient: float = 1.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "lights", tuple(self.lights))
+        if not self.ambient > 0:
+            raise ValueError(f"ambient must be > 0 (an unlit shadow would be black), got {self.ambient}")
+
+    def direct(self, k: int, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        """Unshadowed direct term of light k at points (N, 3) with unit normals (N, 3)."""
+        light = self.lights[k]
+        L = np.array(light.position_mm)
+        d = L - points
+        dist = np.linalg.norm(d, axis=1)
+        cos = np.maximum(np.einsum("ij,ij->i", normals, d) / np.maximum(dist, 1e-9), 0.0)
+        if not light.falloff:
+            return light.intensity * cos
+        d_ref = np.linalg.norm(L - REFERENCE_POINT_MM)
+        return light.intensity * cos * (d_ref / np.maximum(dist, 1e-9)) ** 2
+
+    @property
+    def reference(self) -> float:
+        """E_ref: the unshadowed floor's illumination at the reference point."""
+        up = np.array([[0.0, 0.0, 1.0]])
+        return float(self.ambient + sum(self.direct(k, REFERENCE_POINT_MM[None], up)[0]
+                                        for k in range(len(self.lights))))
+
+
+@dataclass(frozen=True)
+class Exposure:
+    """A frame's exposure: ``gain`` x per-channel white balance ``wb_bgr`` x a smooth field.
+
+    ``field_bgr`` holds, per channel (B, G, R), 5 coefficients of ``x, y, x^2, x*y, y^2`` with
+    x, y the pixel position scaled to [-1, 1] over the image; the gain at a pixel is
+    ``gain * wb_c * (1 + sum_j a_cj * phi_j(x, y))``.
+    """
+
+    gain: float = 1.0
+    wb_bgr: tuple = (1.0, 1.0, 1.0)
+    field_bgr: tuple = ()
+
+    def __post_init__(self):
+        if not self.gain > 0:
+            raise ValueError(f"exposure gain must be > 0, got {self.gain}")
+        object.__setattr__(self, "wb_bgr", tuple(float(v) for v in self.wb_bgr))
+        f = tuple(tuple(float(v) for v in row) for row in self.field_bgr)
+        if f and (len(f) != 3 or any(len(r) != 5 for r in f)):
+            raise ValueError("Exposure field_bgr must be 3 rows (B, G, R) of 5 coefficients (x, y, x^2, xy, y^2)")
+        object.__setattr__(self, "field_bgr", f)
+
+    def gain_map(self, width: int, height: int) -> np.ndarray:
+        """Per-pixel, per-channel gain (height, width, 3) float32."""
+        out = np.empty((height, width, 3), np.float32)
+        x = (np.arange(width, dtype=np.float32) - (width - 1) / 2) / ((width - 1) / 2)
+        y = (np.arange(height, dtype=np.float32) - (height - 1) / 2) / ((height - 1) / 2)
+        X, Y = np.meshgrid(x, y)
+        basis = (X, Y, X * X, X * Y, Y * Y)
+        for c in range(3):
+            g = np.full((height, width), self.gain * self.wb_bgr[c], np.float32)
+            if self.field_bgr:
+                g *= 1.0 + sum(a * b for a, b in zip(self.field_bgr[c], basis))
+            out[..., c] = g
+        return out
+
+
+def random_exposure(rng: np.random.Generator, gain_range=(0.75, 1.3), wb_spread: float = 0.05,
+                    field_amplitude: float = 0.10) -> Exposure:
+    """A random exposure: global gain, white balance within +-``wb_spread`` per channel and a
+    field whose gain varies by at most about +-``field_amplitude`` across the image."""
+    gain = float(rng.uniform(*gain_range))
+    wb = tuple(float(v) for v in 1.0 + rng.uniform(-wb_spread, wb_spread, 3))
+    common = rng.uniform(-1, 1, 5) * field_amplitude / 3.0
+    per = common[None, :] + rng.uniform(-1, 1, (3, 5)) * field_amplitude / 6.0
+    return Exposure(gain, wb, tuple(tuple(r) for r in per))
+
+
+# -- floor shadows -----------------------------------------------------------------------------
+@dataclass
+class FloorShadow:
+    """Occlusion of one light over a floor raster: ``occlusion[j, i]`` in [0, 1] at world
+    ``(x0_mm + i * res_mm, y0_mm + j * res_mm)`` (fraction of the light's samples hidden)."""
+
+    x0_mm: float
+    y0_mm: float
+    res_mm: float
+    occlusion: np.ndarray = field(repr=False)
+
+
+def _projected_hull(L: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """xy (M, 2) of points projected from the light point L onto z = 0."""
+    z = np.minimum(pts[:, 2], L[2] - 20.0)  # a point at the light's height would throw to infinity
+    s = L[2] / (L[2] - z)
+    return L[:2] + (pts[:, :2] - L[:2]) * s[:, None]
+
+
+def floor_shadow(light: Light, hulls: list, extent_mm) -> FloorShadow | None:
+    """Rasterised floor shadow of the solids (each given by its hull points (M, 3)) for one light,
+    clipped to the floor ``extent_mm = (x_min, y_min, x_max, y_max)``; None when nothing falls
+    on it."""
+    if not hulls:
+        return None
+    samples = light.sample_points()
+    res = 2.0 if light.is_point else 4.0
+    projected = [[_projected_hull(L, h) for h in hulls] for L in samples]
+    allp = np.vstack([p for per in projected for p in per])
+    x_min, y_min, x_max, y_max = extent_mm
+    lo = np.maximum(allp.min(axis=0) - 4 * res, [x_min, y_min])
+    hi = np.minimum(allp.max(axis=0) + 4 * res, [x_max, y_max])
+    if np.any(hi <= lo):
+        return None
+    lo = np.floor(lo / res) * res
+    nx, ny = (int(v) for v in np.ceil((hi - lo) / res) + 1)
+    acc = np.zeros((ny, nx), np.float32)
+    canvas = np.zeros((ny, nx), np.uint8)
+    for per in projected:
+        canvas[:] = 0
+        for p in per:
+            hull = cv2.convexHull(((p - lo) / res).astype(np.float32))
+            cv2.fillConvexPoly(canvas, np.round(hull.reshape(-1, 2) * 16).astype(np.int32), 255, cv2.LINE_AA, shift=4)
+        acc += canvas
+    acc *= 1.0 / (255.0 * len(samples))
+    if not light.is_point:
+        acc = cv2.GaussianBlur(acc, (0, 0), 1.0)
+    return FloorShadow(float(lo[0]), float(lo[1]), res, acc)

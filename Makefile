@@ -16,7 +16,7 @@ APT_PACKAGES := cmake g++ make pkg-config \
 PIP_BUILD := scikit-build-core>=0.10 pybind11>=2.12 numpy opencv-python-headless
 CORE_SOURCES := CMakeLists.txt pyproject.toml $(shell find cpp bench/cpp -type f 2>/dev/null)
 
-.PHONY: demo test bench build deps clean stubs
+.PHONY: demo test bench build deps clean stubs acceptance
 
 demo: build
 	$(VENV)/bin/assys demo --headless --duration $(DEMO_DURATION)
@@ -27,6 +27,11 @@ test: build
 
 bench: build
 	bash bench/run_all.sh
+
+# Issue 12 acceptance suites at full size (make test runs a seeded subset of the same cases);
+# the figures and a progress line every 50 cases come from bench/acceptance_perception.py.
+acceptance: build
+	ASSYS_ACCEPTANCE=full $(PY) bench/acceptance_perception.py --json build/acceptance_perception.json
 
 build: $(STAMPS)/build
 

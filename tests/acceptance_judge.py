@@ -137,8 +137,23 @@ def volume_mm3(solid: TrueSolid) -> float:
     raise ValueError(f"unknown solid kind {solid.kind!r}")
 
 
-def _support_xy(solid: TrueSolid, u: np.ndarray) -> float:
-    """max over the solid of p_xy . u for a horizontal unit direction u (2,)."""
+def _support_xy(solid: TrueSolid, u: np.ndarray, z_clip=None) -> float:
+    """max over the solid (cut to the slab ``z_clip = (lo, hi)`` if given) of p_xy . u for a
+    horizontal unit direction u (2,). -inf when the cut leaves nothing."""
+    if z_clip is not None:
+        z0, z1 = z_range(solid)
+        if z1 < z_clip[0] or z0 > z_clip[1]:
+            return -np.inf
+        if solid.kind == "capsule" and (z0 < z_clip[0] or z1 > z_clip[1]):
+            # Cut capsule: the union over the axis of spheres, each cut by the slab. A sphere at
+            # height h reaches sqrt(r^2 - d^2) sideways where d = its distance outside the slab.
+            t = np.linspace(0.0, 1.0, 2001)[:, None]
+            centres = solid.p0 + t * (solid.p1 - solid.p0)
+            h = centres[:, 2]
+            d = np.maximum(np.maximum(z_clip[0] - h, h - z_clip[1]), 0.0)
+            reach = np.sqrt(np.maximum(solid.radius ** 2 - d ** 2, 0.0))
+            ok = d <= solid.radius
+            return float(np.max((centres[ok, :2] @ u) + reach[ok]))
     if solid.kind in ("box", "prism"):
         return float(np.max(solid.footprint_vertices() @ u))
     if solid.kind == "cylinder":
@@ -172,35 +187,41 @@ def bounds(solids) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
-def containment_excess_mm(box, solids) -> tuple[float, str]:
+def containment_excess_mm(box, solids, z_clip=None) -> tuple[float, str]:
     """How far (mm) the group of solids sticks out of the z-rotated box at worst, and where.
 
     0 or negative = contained. ``box`` is anything with ``center_mm``, ``size_mm``, ``yaw_deg``
     (an :class:`assys.Box`). The footprint is checked along the box's own +-x and +-y axes
     (exact for convex solids: every footprint corner / hull vertex, a cylinder's rim, a
-    capsule's end caps), the height against the box's top and bottom.
+    capsule's end caps), the height against the box's top and bottom. ``z_clip = (lo, hi)``
+    judges only the part of the solids inside that slab (the guarded volume's heights: a
+    person's head above it is not in any cluster).
     """
     c = np.asarray(box.center_mm, float)
     half = np.asarray(box.size_mm, float) / 2.0
     axes = _rot2(box.yaw_deg).T  # rows: the box's x and y axes in the world
     worst, where = -np.inf, ""
     for solid in solids:
+        z0, z1 = z_range(solid)
+        if z_clip is not None:
+            if z1 < z_clip[0] or z0 > z_clip[1]:
+                continue
+            z0, z1 = max(z0, z_clip[0]), min(z1, z_clip[1])
         for k, name in ((0, "x"), (1, "y")):
             for sign, side in ((1.0, "+"), (-1.0, "-")):
                 u = sign * axes[k]
-                excess = _support_xy(solid, u) - (c[:2] @ u + half[k])
+                excess = _support_xy(solid, u, z_clip) - (c[:2] @ u + half[k])
                 if excess > worst:
                     worst, where = excess, f"{solid.kind} beyond the box's {side}{name} face"
-        z0, z1 = z_range(solid)
         for excess, name in ((z1 - (c[2] + half[2]), "top"), ((c[2] - half[2]) - z0, "bottom")):
             if excess > worst:
                 worst, where = excess, f"{solid.kind} beyond the box's {name}"
     return float(worst), where
 
 
-def box_contains(box, solids, tol_mm: float = 10.0) -> bool:
-    """Whether the box contains every solid of the group to within ``tol_mm``."""
-    return containment_excess_mm(box, solids)[0] <= tol_mm
+def box_contains(box, solids, tol_mm: float = 10.0, z_clip=None) -> bool:
+    """Whether the box contains every solid of the group (cut to ``z_clip``) to within ``tol_mm``."""
+    return containment_excess_mm(box, solids, z_clip)[0] <= tol_mm
 
 
 def top_corner_errors_mm(fitted, truth_center, truth_size, truth_yaw_deg) -> np.ndarray:

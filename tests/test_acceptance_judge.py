@@ -108,3 +108,19 @@ def test_top_corner_errors():
     assert np.allclose(top_corner_errors_mm(b, b.center_mm, b.size_mm, b.yaw_deg), 0.0)
     moved = Box(b.center_mm + [3, 4, 0], b.size_mm, b.yaw_deg)
     assert np.allclose(top_corner_errors_mm(moved, b.center_mm, b.size_mm, b.yaw_deg), 5.0)
+
+
+def test_containment_of_the_part_inside_a_slab():
+    """A person's head above the guarded volume is not judged; a tilted capsule cut by the slab
+    reaches exactly as far sideways as its cut part (against sampled points of that part)."""
+    rng = np.random.default_rng(9)
+    cap = capsule_solid([0, 0, 900], [400, 0, 1500], 60.0)
+    pts = _surface_samples(cap, rng, 200000)
+    cut = pts[pts[:, 2] <= 1200]
+    box = Box(np.array([0.0, 0, 650]), np.array([600.0, 600, 1300]), 0.0)  # x up to 300
+    sampled = float(cut[:, 0].max()) - 300.0
+    exact, _ = containment_excess_mm(box, [cap], z_clip=(0.0, 1200.0))
+    assert sampled - 1e-6 <= exact <= sampled + 5.0
+    assert containment_excess_mm(box, [cap])[0] > exact + 100  # uncut: reaches x = 460
+    head = capsule_solid([0, 0, 1640], [0, 0, 1640], 105.0)
+    assert containment_excess_mm(box, [head], z_clip=(0.0, 1200.0))[0] == -np.inf

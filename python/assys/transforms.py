@@ -28,6 +28,7 @@ __all__ = [
     "rot_z",
     "rotation_from_wpr",
     "wpr_from_rotation",
+    "wpr_from_quats",
     "matrix_from_pose",
     "pose_from_matrix",
     "rotation_log",
@@ -95,6 +96,29 @@ def wpr_from_rotation(rotation: np.ndarray) -> np.ndarray:
         w = 0.0
         r = np.arctan2(-m[0, 1], m[1, 1])
     return np.degrees([w, p, r])
+
+
+def wpr_from_quats(quats) -> np.ndarray:
+    """Unit quaternions (N, 4) ``(w, x, y, z)`` to FANUC (W, P, R) in degrees, shape (N, 3).
+
+    Row by row the same numbers as ``wpr_from_rotation(matrix_from_quat(q))`` (the same
+    element-wise operations, vectorised), including the gimbal-lock rule.
+    """
+    q = np.asarray(quats, dtype=float).reshape(-1, 4)
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    m00 = 1 - 2 * (y * y + z * z)
+    m01 = 2 * (x * y - w * z)
+    m10 = 2 * (x * y + w * z)
+    m11 = 1 - 2 * (x * x + z * z)
+    m20 = 2 * (x * z - w * y)
+    m21 = 2 * (y * z + w * x)
+    m22 = 1 - 2 * (x * x + y * y)
+    sp = np.minimum(1.0, np.maximum(-1.0, -m20))
+    p = np.arcsin(sp)
+    regular = np.abs(sp) < 1.0 - 1e-12
+    w_out = np.where(regular, np.arctan2(m21, m22), 0.0)
+    r_out = np.where(regular, np.arctan2(m10, m00), np.arctan2(-m01, m11))
+    return np.degrees(np.stack([w_out, p, r_out], axis=1))
 
 
 def matrix_from_pose(pose) -> np.ndarray:
@@ -174,22 +198,25 @@ def interpolate_pose(pose_a, pose_b, fraction: float) -> np.ndarray:
 def quat_from_matrix(rot) -> Quat:
     """Unit quaternion ``(w, x, y, z)`` of a rotation matrix (3, 3), with w >= 0."""
     m = np.asarray(rot, dtype=float)
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    if m.shape != (3, 3):
+        raise ValueError(f"rotation must have shape (3, 3), got {m.shape}")
+    m = m.tolist()  # plain floats: the same IEEE arithmetic as numpy scalars, without their overhead
+    tr = m[0][0] + m[1][1] + m[2][2]
     if tr > 0:
         s = math.sqrt(tr + 1.0) * 2.0
-        q = (0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s)
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2.0
-        q = ((m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s)
-    elif m[1, 1] > m[2, 2]:
-        s = math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2.0
-        q = ((m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s)
+        q = (0.25 * s, (m[2][1] - m[1][2]) / s, (m[0][2] - m[2][0]) / s, (m[1][0] - m[0][1]) / s)
+    elif m[0][0] > m[1][1] and m[0][0] > m[2][2]:
+        s = math.sqrt(1.0 + m[0][0] - m[1][1] - m[2][2]) * 2.0
+        q = ((m[2][1] - m[1][2]) / s, 0.25 * s, (m[0][1] + m[1][0]) / s, (m[0][2] + m[2][0]) / s)
+    elif m[1][1] > m[2][2]:
+        s = math.sqrt(1.0 + m[1][1] - m[0][0] - m[2][2]) * 2.0
+        q = ((m[0][2] - m[2][0]) / s, (m[0][1] + m[1][0]) / s, 0.25 * s, (m[1][2] + m[2][1]) / s)
     else:
-        s = math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2.0
-        q = ((m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s)
+        s = math.sqrt(1.0 + m[2][2] - m[0][0] - m[1][1]) * 2.0
+        q = ((m[1][0] - m[0][1]) / s, (m[0][2] + m[2][0]) / s, (m[1][2] + m[2][1]) / s, 0.25 * s)
     n = math.sqrt(sum(c * c for c in q))
-    q = tuple(float(c / n) for c in q)
-    return q if q[0] >= 0 else tuple(-c for c in q)
+    q = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+    return q if q[0] >= 0 else (-q[0], -q[1], -q[2], -q[3])
 
 
 def quat_from_pose(pose) -> Quat:

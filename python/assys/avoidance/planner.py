@@ -27,14 +27,13 @@ import numpy as np
 
 from ..box import Box
 from ..transforms import (
-    matrix_from_quat,
     quat_angle,
     quat_from_pose,
     quat_mul,
     quat_rotate_towards,
     quat_slerp,
     tool_z,
-    wpr_from_rotation,
+    wpr_from_quats,
 )
 from .clearance import ClearanceModel, Tool, Workspace
 from .fll import load_fll
@@ -58,6 +57,7 @@ _FAR = 1.0e6  # free gap used when no box is within the influence distance; also
 
 
 _TWO_PI = 2.0 * math.pi
+_ONE_DEG = math.radians(1.0)
 
 
 def _taut(points, turn_sign: float) -> float:
@@ -367,12 +367,8 @@ def _as_pose(name: str, pose) -> np.ndarray:
 
 def _wpr_poses(points: Sequence[Tuple[float, float, float]], quats: Sequence[tuple]) -> np.ndarray:
     out = np.empty((len(points), 6))
-    last_q, last_wpr = None, None
-    for i, (p, q) in enumerate(zip(points, quats)):
-        if q != last_q:
-            last_q, last_wpr = q, wpr_from_rotation(matrix_from_quat(q))
-        out[i, :3] = p
-        out[i, 3:] = last_wpr
+    out[:, :3] = points
+    out[:, 3:] = wpr_from_quats(quats)
     return out
 
 
@@ -598,8 +594,11 @@ def plan_avoidance(start_pose, goal_pose, obstacles: Sequence[Box], tool: Option
         if accepted is None:
             return finish(False, f"no certified step from waypoint {len(points) - 1}: {last_why or 'no motion proposed'}")
         p, q = accepted
+        px = p[0]
         for back in range(max(0, len(points) - 40), len(points) - 1):
-            if math.dist(points[back], p) < 1.0 and quat_angle(quats[back], q) < math.radians(1.0):
+            # |dx| >= 1 rules a point out before the distance is computed (dist >= |dx|)
+            pb = points[back]
+            if -1.0 < pb[0] - px < 1.0 and math.dist(pb, p) < 1.0 and quat_angle(quats[back], q) < _ONE_DEG:
                 points.append(p)
                 quats.append(q)
                 return finish(False, f"oscillation: waypoint {len(points) - 1} repeats waypoint {back}")

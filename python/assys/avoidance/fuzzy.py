@@ -503,8 +503,9 @@ class Engine:
         ``values`` is a sequence in the order of :attr:`input_names`; the result lists the crisp
         outputs and the largest aggregated term activation per output, in
         :attr:`output_names` order. Same arithmetic as :meth:`process`: the rule base is
-        translated once into straight-line Python (memberships inlined, no tree walking), which
-        is what makes a 40-step plan fit in about a millisecond.
+        translated once into straight-line Python (memberships inlined, no tree walking); a rule
+        that is a pure conjunction is only evaluated when its first plain membership is > 0
+        (sparse: most rules are zero for any input), which leaves every output bit-identical.
         """
         if self._compiled is not None:
             return self._compiled
@@ -579,29 +580,57 @@ class Engine:
 
         for i in range(len(in_names)):
             lines.append(f"    x{i} = values[{i}]")
-        slots: Dict[Tuple[int, int], List[str]] = {}
-        r = 0
+
+        def factors(node):
+            # the memberships of a pure conjunction ("is" nodes joined by "and"), else None
+            nodes = [node] if node[0] == "is" else (node[1] if node[0] == "and" else None)
+            if nodes is None or any(n[0] != "is" for n in nodes):
+                return None
+            return [(mu(n[1], n[2]), n[3]) for n in nodes]
+
+        # Sparse evaluation: most rules have a zero membership for the current inputs. A rule
+        # that is a pure conjunction is evaluated only when its first plain (not negated)
+        # membership is > 0, and its activation then raises the slots it concludes. Slots
+        # start at 0.0: memberships are +0.0 or positive, so skipping zero activations leaves
+        # every maximum, and with it every output, exactly as the dense evaluation (and
+        # Engine.process, which skips them too) computes it.
+        rules = []
         for block in self.blocks:
             for rule in block.rules:
-                code = expr(rule.antecedent)  # always a plain name (m* or e*)
-                if rule.weight != 1.0:
-                    lines.append(f"    r{r} = {code} * {num(rule.weight)}")
-                    code = f"r{r}"
-                for var, term in rule.consequents:
-                    key = (out_names.index(var.name), self._term_index(var, term))
-                    slots.setdefault(key, []).append(code)
-                r += 1
+                facs = factors(rule.antecedent)
+                code = expr(rule.antecedent) if facs is None else None  # other shapes: computed densely
+                keys = [(out_names.index(var.name), self._term_index(var, term)) for var, term in rule.consequents]
+                rules.append((rule, facs, code, keys))
+        slot_names = {}
+        for _, _, _, keys in rules:
+            for key in keys:
+                if key not in slot_names:
+                    slot_names[key] = f"a{key[0]}_{key[1]}"
+                    lines.append(f"    {slot_names[key]} = 0.0")
+        for r, (rule, facs, code, keys) in enumerate(rules):
+            indent = "    "
+            if facs is not None:
+                parts = [f"(1.0 - {m})" if negated else m for m, negated in facs]
+                plain = [m for m, negated in facs if not negated]
+                if plain:
+                    lines.append(f"    if {plain[0]} > 0.0:")
+                    indent = "        "
+                code = f"r{r}"
+                lines.append(f"{indent}{code} = {' * '.join(parts)}")
+            if rule.weight != 1.0:
+                lines.append(f"{indent}r{r} = {code} * {num(rule.weight)}")
+                code = f"r{r}"
+            for key in keys:
+                a = slot_names[key]
+                lines.append(f"{indent}if {code} > {a}: {a} = {code}")
         outs, peaks = [], []
         for o, name in enumerate(out_names):
             var = self.outputs[name]
             acts = []
             for k, term in enumerate(var.terms):
-                refs = slots.get((o, k))
-                if not refs:
+                if (o, k) not in slot_names:
                     continue
-                a = f"a{o}_{k}"
-                emit_max(a, refs)
-                acts.append((a, term.value))
+                acts.append((slot_names[(o, k)], term.value))
             if not acts:
                 outs.append(num(var.default))
                 peaks.append("0.0")

@@ -534,7 +534,7 @@ def plan_avoidance(start_pose, goal_pose, obstacles: Sequence[Box], tool: Option
             d = to_world(d)
         norm = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
         if norm > step:  # the per-axis outputs may add up to more than one step
-            d = tuple(c * step / norm for c in d)
+            d = (d[0] * step / norm, d[1] * step / norm, d[2] * step / norm)
 
         # orientation: orthogonal to the side while a rotation rule holds, else towards the goal
         if max(peaks[oi[3]], peaks[oi[4]]) >= 0.5:

@@ -19,9 +19,11 @@ import time
 
 import numpy as np
 
-from assys.robot import DEFAULT_REGULAR_PROGRAM, AssysLink, EventKind, RmiLink, UnreachableError, VirtualController
-from assys.robot.motion import interpolate_pose, segment_length_mm
-from assys.robot.rmi import encode_packet
+from assys.robot import AssysLink, EventKind, RmiLink, UnreachableError
+from assys.robot.rmi_protocol import encode_packet
+from assys.sim.motion import segment_length_mm
+from assys.sim.virtual_controller import DEFAULT_REGULAR_PROGRAM, VirtualController
+from assys.transforms import interpolate_pose
 
 SPEED_MM_S = 600.0
 DECEL_MM_S2 = 5000.0
@@ -159,7 +161,7 @@ def line_check(repeats: int) -> tuple:
             values.append((time.perf_counter() - started) * 1000)
         return values
 
-    return timed(lambda: vc._line_problem(start, joints, end)), timed(every_20_mm)
+    return timed(lambda: vc.arm.line_problem(start, joints, end)), timed(every_20_mm)
 
 
 def status_under_load(repeats: int) -> list:

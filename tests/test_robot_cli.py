@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from assys.cli import main
-from assys.robot.cli import _poses, _tool
+from assys.sim.cli import _poses, _tool
 
 
 def test_help_lists_fault_injection_and_program_options(capsys):

@@ -9,8 +9,9 @@ import pytest
 
 from conftest import wait_for
 
-from assys.robot import (DEFAULT_REGULAR_PROGRAM, AssysLink, EventKind, RmiLink, RobotState, VirtualController)
-from assys.robot.rmi import encode_packet
+from assys.robot import AssysLink, EventKind, RmiLink, RobotState
+from assys.robot.rmi_protocol import encode_packet
+from assys.sim.virtual_controller import DEFAULT_REGULAR_PROGRAM, VirtualController
 
 SPEED = 600.0
 
@@ -211,13 +212,13 @@ class RmiClient:
 def test_status_stays_answered_while_slow_instruction_checks_run(controller):
     # Every instruction check made to take 0.2 s: 8 queued = 1.6 s of checking. Commands must not
     # wait behind them (they did when instructions were checked on the session's reader thread).
-    original = controller._line_problem
+    original = controller.arm.line_problem
 
     def slow(*args):
         time.sleep(0.2)
         return original(*args)
 
-    controller._line_problem = slow
+    controller.arm.line_problem = slow
     client = RmiClient(controller)
     try:
         client.send({"Command": "FRC_Initialize"})

@@ -7,8 +7,8 @@ import pytest
 
 from conftest import wait_for
 
-from assys.robot import (DEFAULT_REGULAR_PROGRAM, AssysLink, CommandRejectedError, EventKind, FaultInjection,
-                         LinkLostError, RmiLink, RobotState, VirtualController)
+from assys.robot import AssysLink, CommandRejectedError, EventKind, LinkLostError, RmiLink, RobotState
+from assys.sim.virtual_controller import DEFAULT_REGULAR_PROGRAM, FaultInjection, VirtualController
 
 SPEED = 600.0
 ACCEL = 2000.0

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from assys.robot import protocol as p
-from assys.robot.rmi import (RMI_ERROR_BASE, RmiProtocolError, decode_packet, encode_packet, joints_from_angles,
+from assys.robot.rmi_protocol import (RMI_ERROR_BASE, RmiProtocolError, decode_packet, encode_packet, joints_from_angles,
                              pose_from_position, position_from_pose, rmi_error_id, rmi_error_name)
 
 FAST = settings(max_examples=200, deadline=None)

@@ -11,7 +11,8 @@ from conftest import wait_for
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from assys.robot import ArmKinematics, RobotState, VirtualController
+from assys.robot import ArmKinematics, RobotState
+from assys.sim.virtual_controller import VirtualController
 from assys.transforms import matrix_from_pose, rot_x, rot_z
 
 
@@ -392,17 +393,17 @@ def bare_vc():
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.lists(_rmi_lines, min_size=1, max_size=6))
 def test_rmi_packet_handler_answers_everything_and_never_raises(bare_vc, lines):
-    from assys.robot.virtual_controller import _Session
-    vc = bare_vc
+    from assys.sim.virtual_controller import _Session
+    rmi = bare_vc.rmi
     ours, theirs = socket.socketpair()
     theirs.setblocking(False)
-    session = _Session(ours, "rmi")
-    vc._rmi = session
+    session = _Session(ours)
+    rmi.session = session
     try:
         for line in lines:
-            reply = vc._rmi_item(session, line)
-            while vc._rmi_pending:  # run the instruction worker's step inline
-                vc._rmi_check_instruction(*vc._rmi_pending.popleft())
+            reply = rmi.item(session, line)
+            while rmi.pending:  # run the instruction worker's step inline
+                rmi.check_instruction(*rmi.pending.popleft())
             if reply is not None:
                 keys = [k for k in ("Communication", "Command", "Instruction") if k in reply]
                 assert len(keys) == 1 and isinstance(reply[keys[0]], str)
@@ -418,13 +419,13 @@ def test_rmi_packet_handler_answers_everything_and_never_raises(bare_vc, lines):
         for packet in sent.split(b"\r\n")[:-1]:  # refusals and completions sent by the worker
             decoded = json.loads(packet)
             assert isinstance(decoded["ErrorID"], int)
-        with vc._lock:  # the controller stays consistent: queue bounded, pose reachable
-            assert len(vc._rmi_outstanding) <= 8
-            assert vc.kinematics.limits.contains(vc.engine.joints)
+        with bare_vc.arm.lock:  # the controller stays consistent: queue bounded, pose reachable
+            assert len(rmi.outstanding) <= 8
+            assert bare_vc.kinematics.limits.contains(bare_vc.engine.joints)
     finally:
-        vc._rmi = None
+        rmi.session = None
         session.close()
         theirs.close()
-        with vc._lock:
-            vc._rmi_initialized = False
-            vc._rmi_reset_queue()
+        with bare_vc.arm.lock:
+            rmi.initialized = False
+            rmi.reset_queue()

@@ -15,7 +15,7 @@ import pytest
 from assys.avoidance.clearance import matrix_from_quat, quat_from_pose, quat_slerp
 from assys.box import Box
 from assys.robot import ArmKinematics
-from assys.robot.motion import MotionEngine, Target
+from assys.sim.motion import MotionEngine, Target
 from assys.run_config import ConfigError, ConfigWatcher, load_cell_config
 from assys.supervisor import ALLOWED, EventLog, State, SupervisorConfig, Timings
 from assys.perception.arm_mask import ArmEraser, box_meets_arm, capsule_mask

@@ -17,7 +17,7 @@ COMMAND_MODULES = [
     "assys.perception.cli",
     "assys.calibration.cli",
     "assys.cameras.cli",
-    "assys.robot.cli",
+    "assys.sim.cli",
     "assys.avoidance.cli",
 ]
 

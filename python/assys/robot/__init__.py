@@ -1,9 +1,10 @@
-"""The robot link: one interface to the FANUC controller, two protocols, and a virtual controller.
+"""The robot link: one interface to the FANUC controller, two protocols.
 
-Owns everything between the supervisor and the robot cabinet: :class:`RobotLink` and its
-events, the assys line protocol for the chapter's KAREL server (:class:`AssysLink`), FANUC RMI
-(:class:`RmiLink`), the Arc Mate 100iB kinematics and the :class:`VirtualController` that
-serves both protocols on loopback. See ``docs/robot-protocol.md``.
+Owns everything between the supervisor and the robot cabinet that talks to a real device:
+:class:`RobotLink` and its events, the assys line protocol for the chapter's KAREL server
+(:class:`AssysLink`), FANUC RMI (:class:`RmiLink`), the Arc Mate 100iB kinematics and the KAREL
+sources. The virtual controller that serves both protocols on loopback is a fixture:
+:mod:`assys.sim.virtual_controller`. See ``docs/robot-protocol.md``.
 """
 
 from .assys_link import AssysLink
@@ -11,7 +12,6 @@ from .kinematics import ARC_MATE_100IB_LIMITS, DEFAULT_TOOL_POSE, ArmKinematics,
 from .link import (CommandRejectedError, EventKind, LinkLostError, RobotEvent, RobotFaultError, RobotLink,
                    RobotLinkError, RobotState, RobotStatus)
 from .rmi import RmiLink
-from .virtual_controller import DEFAULT_REGULAR_PROGRAM, FaultInjection, VirtualController
 
 __all__ = [
     "RobotLink",
@@ -25,9 +25,6 @@ __all__ = [
     "RobotFaultError",
     "AssysLink",
     "RmiLink",
-    "VirtualController",
-    "FaultInjection",
-    "DEFAULT_REGULAR_PROGRAM",
     "ArmKinematics",
     "JointLimits",
     "ARC_MATE_100IB_LIMITS",

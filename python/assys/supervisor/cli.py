@@ -115,7 +115,8 @@ def _replay(args: argparse.Namespace) -> int:
     from ..cameras import MjpegCamera, SyncedRig
     from ..cameras.recording import Recording, RecordingError, serve_recording
     from ..geometry import CameraRig
-    from ..robot import AssysLink, VirtualController
+    from ..robot import AssysLink
+    from ..sim.virtual_controller import VirtualController
     from .core import Supervisor, SupervisorConfig
 
     try:

@@ -33,7 +33,7 @@ from ..perception import ObstacleDetector, PerceptionConfig
 from ..perception.arm_mask import ArmEraser, box_meets_arm
 from ..robot.kinematics import ArmKinematics, UnreachableError
 from ..robot.link import EventKind, RobotLinkError
-from ..robot.motion import interpolate_pose
+from ..transforms import interpolate_pose
 from .overlays import draw_view, encode_jpeg
 from .states import ALLOWED, EventLog, IllegalTransition, State
 from .timings import Timings

@@ -2,7 +2,7 @@
 
 Owns :class:`DemoCell` and :class:`BoxScript`. Three :class:`~assys.cameras.VirtualAxisCamera`
 serve the rendered cell over HTTP motion JPEG on loopback, a
-:class:`~assys.robot.VirtualController` serves ASSYS/1 over TCP; the supervisor built by
+:class:`~assys.sim.virtual_controller.VirtualController` serves ASSYS/1 over TCP; the supervisor built by
 :meth:`DemoCell.make_supervisor` reaches them only through those sockets. The renderer draws
 the arm where the virtual controller has it (simulator side), and the foam box follows a
 script like the chapter's experiment: dragged in on a rope while the robot is near one end of
@@ -24,7 +24,8 @@ import numpy as np
 from ..avoidance import Tool
 from ..avoidance.clearance import segment_box_distance
 from ..box import Box
-from ..robot import AssysLink, VirtualController
+from ..robot import AssysLink
+from ..sim.virtual_controller import VirtualController
 from ..robot.link import RobotState
 
 __all__ = ["BoxScript", "DemoCell", "DEMO_BOX"]

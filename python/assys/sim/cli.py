@@ -1,21 +1,28 @@
-"""``assys virtual-robot``: run the virtual controller (ASSYS/1 + RMI) until interrupted."""
+"""Command-line fixtures.
+
+- ``assys virtual-robot --port 6000 --rmi-port 16001``: the virtual Arc Mate 100iB controller
+  (:mod:`assys.sim.virtual_controller`) serving ASSYS/1 and FANUC RMI until interrupted.
+"""
 
 from __future__ import annotations
 
 import argparse
-import json
 import time
-
-import numpy as np
-
-from .kinematics import ArmKinematics
-from .virtual_controller import DEFAULT_REGULAR_PROGRAM, FaultInjection, VirtualController
 
 __all__ = ["register"]
 
 
-def _poses(text: str) -> np.ndarray:
+def register(subparsers) -> None:
+    """Add the fixtures' subcommands to the assys CLI."""
+    _register_virtual_robot(subparsers)
+
+
+def _poses(text: str):
     """A regular program from JSON text or a JSON file: a list of [x, y, z, W, P, R] (mm, deg)."""
+    import json
+
+    import numpy as np
+
     source = text
     if not text.lstrip().startswith("["):
         with open(text, encoding="utf-8") as handle:
@@ -29,15 +36,19 @@ def _poses(text: str) -> np.ndarray:
     return poses
 
 
-def _tool(text: str) -> np.ndarray:
+def _tool(text: str):
+    import numpy as np
+
     values = np.asarray([float(v) for v in text.split(",")])
     if values.shape != (6,):
         raise argparse.ArgumentTypeError("tool must be x,y,z,W,P,R (mm, deg) in the flange frame")
     return values
 
 
-def register(subparsers) -> None:
-    """Add the ``virtual-robot`` subcommand."""
+def _register_virtual_robot(subparsers) -> None:
+    """Add ``virtual-robot``: the simulated controller (ASSYS/1 and RMI) until interrupted."""
+    from .virtual_arm import DEFAULT_REGULAR_PROGRAM
+
     parser = subparsers.add_parser(
         "virtual-robot", help="serve a simulated Arc Mate 100iB controller (ASSYS/1 and FANUC RMI)",
         description="Simulated FANUC controller on loopback: the assys KAREL-server protocol on --port, RMI on "
@@ -59,10 +70,13 @@ def register(subparsers) -> None:
     faults.add_argument("--fault-garbage", action="store_true", help="send a garbage line before every reply")
     faults.add_argument("--fault-drop-after", type=float, default=0.0,
                         help="drop every session this many s after start (0 = never)")
-    parser.set_defaults(func=_run)
+    parser.set_defaults(func=_virtual_robot)
 
 
-def _run(args) -> int:
+def _virtual_robot(args) -> int:
+    from ..robot.kinematics import ArmKinematics
+    from .virtual_controller import FaultInjection, VirtualController
+
     kinematics = ArmKinematics() if args.tool is None else ArmKinematics(flange_from_tool_pose=args.tool)
     controller = VirtualController(
         host=args.host, port=args.port, rmi_port=args.rmi_port, regular_program=args.program,
@@ -83,3 +97,4 @@ def _run(args) -> int:
     finally:
         controller.stop()
     return 0
+

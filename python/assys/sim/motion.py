@@ -1,9 +1,10 @@
-"""Motion simulation for the virtual controller: queued targets, speed profile, hold.
+"""Motion simulation of the virtual arm (:mod:`assys.sim.virtual_arm`): queued targets, speed profile, hold.
 
 Owns the kinematic model of how the simulated arm moves: straight lines in Cartesian space (or
 joint interpolation for joint moves) at the commanded speed with a bounded acceleration,
 look-ahead so the arm always can stop at the next stop point, a joint-speed governor, and a
-controlled stop (hold) at a separate deceleration. Units: mm, deg, seconds, world frame.
+controlled stop (hold) at a separate deceleration. Straight moves interpolate as
+:func:`assys.transforms.interpolate_pose`. Units: mm, deg, seconds, world frame.
 """
 
 from __future__ import annotations
@@ -13,10 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..transforms import matrix_from_pose, pose_from_matrix
-from .kinematics import ArmKinematics, UnreachableError
+from ..robot.kinematics import ArmKinematics, UnreachableError
+from ..transforms import interpolate_pose, matrix_from_pose, rotation_log
 
-__all__ = ["Target", "MotionEngine", "interpolate_pose", "segment_length_mm", "ORIENTATION_MM_PER_DEG"]
+__all__ = ["Target", "MotionEngine", "segment_length_mm", "ORIENTATION_MM_PER_DEG"]
 
 ORIENTATION_MM_PER_DEG = 2.0
 """A pure reorientation of 1 deg counts as 2 mm of path: rotations run at speed/2 deg/s."""
@@ -47,47 +48,12 @@ class Target:
     joints: np.ndarray | None = None
 
 
-def _rotation_log(rotation: np.ndarray) -> np.ndarray:
-    """Rotation vector (3,) in radians of a rotation matrix."""
-    cos_angle = np.clip((np.trace(rotation) - 1.0) / 2.0, -1.0, 1.0)
-    angle = np.arccos(cos_angle)
-    if angle < 1e-12:
-        return np.zeros(3)
-    if np.pi - angle < 1e-6:  # near 180 deg: axis from the symmetric part
-        axis = np.sqrt(np.maximum((np.diag(rotation) + 1.0) / 2.0, 0.0))
-        index = int(np.argmax(axis))
-        for j in range(3):
-            if j != index:
-                axis[j] = np.copysign(axis[j], rotation[index, j] + rotation[j, index])
-        return axis / np.linalg.norm(axis) * angle
-    axis = np.array([rotation[2, 1] - rotation[1, 2], rotation[0, 2] - rotation[2, 0], rotation[1, 0] - rotation[0, 1]])
-    return axis / (2.0 * np.sin(angle)) * angle
-
-
-def _rotation_exp(vector: np.ndarray) -> np.ndarray:
-    angle = np.linalg.norm(vector)
-    if angle < 1e-12:
-        return np.eye(3)
-    k = vector / angle
-    cross = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + np.sin(angle) * cross + (1.0 - np.cos(angle)) * cross @ cross
-
-
 def segment_length_mm(pose_a, pose_b) -> float:
     """Path length of a straight move: max(translation mm, rotation deg * ORIENTATION_MM_PER_DEG)."""
     a, b = matrix_from_pose(pose_a), matrix_from_pose(pose_b)
     translation = float(np.linalg.norm(b[:3, 3] - a[:3, 3]))
-    rotation_deg = float(np.degrees(np.linalg.norm(_rotation_log(a[:3, :3].T @ b[:3, :3]))))
+    rotation_deg = float(np.degrees(np.linalg.norm(rotation_log(a[:3, :3].T @ b[:3, :3]))))
     return max(translation, rotation_deg * ORIENTATION_MM_PER_DEG)
-
-
-def interpolate_pose(pose_a, pose_b, fraction: float) -> np.ndarray:
-    """Pose (6,) at ``fraction`` in [0, 1] of the straight move a -> b (position lerp, rotation slerp)."""
-    a, b = matrix_from_pose(pose_a), matrix_from_pose(pose_b)
-    m = np.eye(4)
-    m[:3, 3] = a[:3, 3] + fraction * (b[:3, 3] - a[:3, 3])
-    m[:3, :3] = a[:3, :3] @ _rotation_exp(fraction * _rotation_log(a[:3, :3].T @ b[:3, :3]))
-    return pose_from_matrix(m)
 
 
 class _Segment:

@@ -1,0 +1,881 @@
+"""A simulated FANUC controller on loopback serving the assys protocol and RMI.
+
+Owns the stand-in for the real Arc Mate 100iB cabinet's network side: the KAREL server's
+behaviour (ASSYS/1 on one TCP port: regular cyclic program, hold, alternative path, resume,
+heartbeat watchdog), an RMI server (connect port + session port, instruction queue, HOLD
+state), the one session loop both servers run and the one send path with fault injection for
+tests. The arm they command (motion thread, holds, target and line checks) is
+:class:`~assys.sim.virtual_arm.VirtualArm`. The pipeline talks to it only through the sockets;
+:meth:`VirtualController.tcp_pose` and :meth:`VirtualController.joints` are fixtures for tests
+and the simulator's renderer.
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..robot.kinematics import ArmKinematics
+from ..robot.link import RobotState
+from ..robot.protocol import (MAX_LINE_BYTES, PROTOCOL_NAME, PROTOCOL_VERSION, LineFramer, ProtocolError,
+                              encode_pose, format_line, next_seq, parse_line, parse_request)
+from ..robot.rmi_protocol import (RMI_MAX_OUTSTANDING, RMI_MAX_PACKET_BYTES, RmiProtocolError, angles_from_joints,
+                                  decode_packet, encode_packet, is_int, packet_kind, pose_from_position,
+                                  position_from_pose, rmi_error_id)
+from ..transforms import matrix_from_pose, pose_from_matrix, rotation_from_wpr
+from .motion import Target
+from .virtual_arm import DEFAULT_REGULAR_PROGRAM, ArmServer, VirtualArm
+
+__all__ = ["DEFAULT_REGULAR_PROGRAM", "FaultInjection", "VirtualController"]
+
+_RMI_INSTRUCTIONS = ("FRC_LinearMotion", "FRC_LinearRelative", "FRC_JointMotion")
+
+_MAX_PATH_POINTS = 200
+
+
+@dataclass
+class FaultInjection:
+    """Faults the virtual controller can be told to produce (tests, ``--fault-*`` options).
+
+    Attributes
+    ----------
+    reply_delay_s : float
+        Sleep before every reply to a request (both protocols).
+    blackhole : bool
+        Ignore everything received and send nothing (a pulled cable: no FIN, no RST).
+    garbage_before_reply : bool
+        Send a line of garbage before every reply.
+    """
+
+    reply_delay_s: float = 0.0
+    blackhole: bool = False
+    garbage_before_reply: bool = False
+
+
+class _Session:
+    """One accepted TCP connection with a serialised writer."""
+
+    def __init__(self, sock: socket.socket):
+        self.sock = sock
+        self.send_lock = threading.Lock()
+        self.last_rx = time.monotonic()
+        self.open = True
+        self.out_seq = 0
+        self.expected_seq = 1
+        self.greeted = False
+
+    def send(self, data) -> None:
+        """Send bytes, or the bytes ``data(self)`` returns, formatted under the writer lock (so
+        sequence numbers go out in the order they are drawn)."""
+        if not self.open:
+            return
+        try:
+            with self.send_lock:
+                self.sock.sendall(data(self) if callable(data) else data)
+        except OSError:
+            self.close()
+
+    def close(self) -> None:
+        if self.open:
+            self.open = False
+            try:
+                self.sock.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
+            try:
+                self.sock.close()
+            except OSError:
+                pass
+
+
+class _ProtocolServer(ArmServer):
+    """One protocol's server: the session loop and the send path with fault injection.
+
+    A subclass sets the framing (``MAX_LINE``, ``RECV_BYTES``), the garbage line it injects
+    (``GARBAGE``) and implements :meth:`handle` (one framed line or framing error) and
+    :meth:`session_lost`.
+    """
+
+    MAX_LINE = MAX_LINE_BYTES
+    RECV_BYTES = 4096
+    GARBAGE = b"#%garbage\x01\n"
+
+    def __init__(self, arm: VirtualArm, faults: FaultInjection):
+        self.arm = arm
+        self.faults = faults
+        self.session: _Session | None = None
+        self.running = False
+
+    def serve(self, sock: socket.socket) -> None:
+        """Run one accepted connection until it closes (a new one replaces the old: hold in between)."""
+        session = _Session(sock)
+        with self.arm.lock:
+            previous, self.session = self.session, session
+            if previous is not None:
+                previous.close()
+                self.arm.protective_hold("RECONNECT")
+                self.replaced()
+        framer = LineFramer(self.MAX_LINE)
+        try:
+            while self.running and session.open:
+                try:
+                    data = sock.recv(self.RECV_BYTES)
+                except socket.timeout:
+                    continue
+                except OSError:
+                    break
+                if not data:
+                    break
+                if self.faults.blackhole:
+                    continue
+                for item in framer.feed(data):
+                    self.handle(session, item)
+        finally:
+            session.close()
+            with self.arm.lock:
+                if self.session is session:
+                    self.session = None
+                    self.session_lost(session)
+
+    def send(self, session: _Session | None, data, reply: bool = False) -> None:
+        """Send to the PC unless the cable is "pulled"; a reply gets the injected delay and garbage first."""
+        if session is None or self.faults.blackhole:
+            return
+        if reply:
+            if self.faults.reply_delay_s > 0:
+                time.sleep(self.faults.reply_delay_s)
+            if self.faults.garbage_before_reply:
+                session.send(self.GARBAGE)
+        session.send(data)
+
+    def drop(self) -> None:
+        if self.session is not None:
+            self.session.close()
+
+    def handle(self, session: _Session, item) -> None:
+        raise NotImplementedError
+
+    def replaced(self) -> None:
+        """A new PC connection replaced the old one (lock held, after the hold)."""
+
+    def session_lost(self, session: _Session) -> None:
+        """The current PC connection closed (lock held)."""
+
+
+# ==================================================================== ASSYS/1
+class _AssysServer(_ProtocolServer):
+    """The KAREL server's side of ASSYS/1 (``docs/robot-protocol.md``)."""
+
+    def __init__(self, arm: VirtualArm, faults: FaultInjection, heartbeat_timeout_s: float):
+        super().__init__(arm, faults)
+        self.heartbeat_timeout_s = heartbeat_timeout_s
+        self.path_count = 0       # points announced by PATH
+        self.path_received = 0    # points accepted so far
+        self.path_index = 0       # last point reached
+        self.path_speed = 0.0
+        self.path_last_pose = None
+        self.path_last_joints = None
+        self.path_generation = 0  # bumped whenever the open path is replaced or cancelled
+
+    # ---------------------------------------------------------------- arm callbacks
+    def watchdog(self, now: float) -> None:
+        session = self.session
+        if session is not None and session.greeted and now - session.last_rx > self.heartbeat_timeout_s:
+            self.arm.protective_hold("HBLOST")
+            session.close()
+            self.session = None
+
+    def reached(self, index) -> None:
+        self.path_index = index
+        self.emit("WAYPT", str(index))
+        if index == self.path_count:
+            self.arm.state = RobotState.DONE
+            self.emit("DONE", str(index))
+
+    def report_fault(self, code: str, detail: str) -> None:
+        self.emit("FAULT", code)
+
+    def report_held(self, pose) -> None:
+        self.emit("HELD", *encode_pose(pose))
+
+    def protective_hold(self) -> None:
+        self.path_count = 0
+        self.path_generation += 1
+
+    def session_lost(self, session: _Session) -> None:
+        if session.greeted:
+            self.arm.protective_hold("LINK_LOST")
+
+    # ---------------------------------------------------------------- wire
+    def emit(self, name: str, *fields) -> None:
+        session = self.session
+        if session is not None and session.greeted:
+            self.send(session, lambda s: self._numbered(s, "EVT", name, *fields))
+
+    @staticmethod
+    def _numbered(session: _Session, verb: str, *fields) -> bytes:
+        session.out_seq = next_seq(session.out_seq)
+        return format_line(session.out_seq, verb, *fields)
+
+    def _reply(self, session: _Session, verb: str, *fields) -> None:
+        self.send(session, lambda s: self._numbered(s, verb, *fields), reply=True)
+
+    def _error(self, session: _Session, seq: int, code: str, detail: str) -> None:
+        words = "".join(ch if " " < ch <= "~" else "_" for ch in detail.replace(" ", "_"))[:80] or "-"
+        self._reply(session, "ERR", str(seq), code, words)
+
+    def handle(self, session: _Session, item) -> None:
+        if isinstance(item, ProtocolError):
+            self._error(session, 0, item.code, item.detail)
+            return
+        try:
+            message = parse_line(item)
+        except ProtocolError as error:
+            self._error(session, error.seq, error.code, error.detail)
+            return
+        if message.seq != session.expected_seq:
+            self._error(session, message.seq, "SEQ", f"expected {session.expected_seq}")
+            return
+        session.expected_seq = next_seq(session.expected_seq)
+        session.last_rx = time.monotonic()  # the watchdog counts valid requests only
+        try:
+            args = parse_request(message)
+            if not session.greeted and message.verb != "HELLO":
+                raise ProtocolError("NOHELLO", "send HELLO ASSYS 1 first", message.seq)
+            if message.verb == "PT":
+                fields = self._execute_point(args, message.seq)
+            else:
+                fields = self._execute(session, message.verb, args, message.seq)
+        except ProtocolError as error:
+            self._error(session, message.seq, error.code, error.detail)
+            return
+        self._reply(session, "ACK", str(message.seq), *fields)
+        if message.verb == "BYE":
+            session.close()
+        elif message.verb == "HOLD":
+            with self.arm.lock:
+                if self.arm.state in (RobotState.HELD, RobotState.DONE, RobotState.IDLE):
+                    self.report_held(self.arm.engine.pose)
+
+    def _execute(self, session: _Session, verb: str, args: tuple, seq: int) -> list:
+        arm = self.arm
+        with arm.lock:
+            state = arm.state
+            if verb == "HELLO":
+                if session.greeted:
+                    raise ProtocolError("STATE", "HELLO already done", seq)
+                session.greeted = True
+                return [PROTOCOL_NAME, str(PROTOCOL_VERSION), str(int(self.heartbeat_timeout_s * 1000)),
+                        str(_MAX_PATH_POINTS)]
+            if verb == "PING":
+                return [state.value]
+            if verb == "POSE":
+                return encode_pose(arm.engine.pose)
+            if verb == "STATUS":
+                return [state.value, str(self.path_index), str(self.path_count), arm.fault or "NONE"]
+            if verb == "HOLD":
+                if state in (RobotState.REGULAR, RobotState.PATH):
+                    arm.state = RobotState.HOLDING
+                    self.path_count = 0 if state == RobotState.PATH else self.path_count
+                    arm.engine.hold()
+                return []
+            if verb == "RESUME":
+                if state == RobotState.REGULAR:
+                    return []
+                if state not in (RobotState.IDLE, RobotState.HELD, RobotState.DONE) or arm.other_owns_motion(self):
+                    raise ProtocolError("STATE", f"cannot resume while {state.value}", seq)
+                arm.fault = ""
+                self.path_count = self.path_index = 0
+                arm.start_regular()
+                return []
+            if verb == "PATH":
+                count, speed = args
+                if state not in (RobotState.IDLE, RobotState.HELD, RobotState.DONE) or arm.other_owns_motion(self):
+                    raise ProtocolError("STATE", f"hold before sending a path (state {state.value})", seq)
+                if count > _MAX_PATH_POINTS:
+                    raise ProtocolError("ARGS", f"at most {_MAX_PATH_POINTS} points", seq)
+                if not 0 < speed <= arm.max_speed_mm_s:
+                    raise ProtocolError("SPEED", f"speed must be in (0, {arm.max_speed_mm_s}] mm/s", seq)
+                arm.engine.clear()
+                arm.engine.release()
+                arm.fault = ""
+                self.path_count, self.path_received, self.path_index = count, 0, 0
+                self.path_generation += 1
+                self.path_speed = speed
+                self.path_last_pose, self.path_last_joints = arm.engine.pose.copy(), arm.engine.joints.copy()
+                arm.state = RobotState.DONE if state == RobotState.DONE else RobotState.HELD
+                return []
+            if verb == "BYE":
+                return []
+        raise ProtocolError("UNKNOWN", f"unknown verb {verb}", seq)
+
+    def _execute_point(self, args: tuple, seq: int) -> list:
+        """PT: check the point's straight line outside the lock (motion keeps ticking), then queue it."""
+        index, pose = args
+        arm = self.arm
+        with arm.lock:
+            if self.path_count == 0 or self.path_received >= self.path_count:
+                raise ProtocolError("STATE", "no path open: send PATH first", seq)
+            if index != self.path_received + 1:
+                self._abort_path()
+                raise ProtocolError("ORDER", f"expected point {self.path_received + 1}, path cancelled", seq)
+            generation = self.path_generation
+            start_pose, start_joints = self.path_last_pose.copy(), self.path_last_joints.copy()
+        problem, joints = arm.line_problem(start_pose, start_joints, pose)
+        with arm.lock:
+            if generation != self.path_generation or self.path_count == 0:
+                raise ProtocolError("STATE", f"point {index}: the path was cancelled meanwhile", seq)
+            if problem:
+                self._abort_path()
+                code, _, detail = problem.partition(" ")
+                raise ProtocolError(code, f"point {index}: {detail}; path cancelled, robot held", seq)
+            self.path_received = index
+            self.path_last_pose, self.path_last_joints = pose, joints
+            arm.engine.append(Target(pose, self.path_speed, index == self.path_count, (self, index)))
+            arm.state = RobotState.PATH
+            return [str(index)]
+
+    def _abort_path(self) -> None:
+        self.path_generation += 1
+        self.path_count = 0
+        if self.arm.state == RobotState.PATH:
+            self.arm.state = RobotState.HOLDING
+        self.arm.engine.hold()
+
+
+# ==================================================================== RMI
+class _RmiServer(_ProtocolServer):
+    """The controller's side of FANUC RMI: connect port, session, instruction queue, HOLD state."""
+
+    MAX_LINE = RMI_MAX_PACKET_BYTES
+    RECV_BYTES = 65536
+    GARBAGE = b"{not json\r\n"
+
+    def __init__(self, arm: VirtualArm, faults: FaultInjection, timeout_s: float):
+        super().__init__(arm, faults)
+        self.timeout_s = timeout_s   # PC silence before FRC_Terminate and a hold
+        self.session_port = 0        # announced in the FRC_Connect reply
+        self.initialized = False
+        self.next_seq = 1
+        self.seq_hold = False
+        self.outstanding: set = set()
+        self.uframe, self.utool = 0, 1
+        self.last_error = ""
+        self.generation = 0          # bumped on Abort / Initialize / protective hold: drops unchecked instructions
+        self.pending: deque = deque()   # (generation, session, name, packet) waiting for the worker
+        self.chain = None            # (pose, joints) where the last accepted instruction ends
+        self.work = threading.Condition(arm.lock)
+        self._t0 = time.monotonic()
+
+    @property
+    def owns_motion(self) -> bool:
+        return self.initialized
+
+    # ---------------------------------------------------------------- arm callbacks
+    def watchdog(self, now: float) -> None:
+        session = self.session
+        if session is not None and now - session.last_rx > self.timeout_s:
+            self.send(session, encode_packet({"Communication": "FRC_Terminate"}))
+            self.arm.protective_hold("RMI_TIMEOUT")
+            session.close()
+            self.session = None
+
+    def reached(self, value) -> None:
+        seq, name = value
+        self.outstanding.discard(seq)
+        self.send(self.session, encode_packet({"Instruction": name, "ErrorID": 0, "SequenceID": seq}))
+
+    def report_fault(self, code: str, detail: str) -> None:
+        if self.session is not None and self.initialized and not self.faults.blackhole:
+            seq = min(self.outstanding) if self.outstanding else 0
+            self.last_error = f"{code}: {detail}"[:120]
+            self.send(self.session, encode_packet({"Communication": "FRC_SystemFault", "SequenceID": seq}))
+
+    def protective_hold(self) -> None:
+        if self.initialized:  # RMI enters its HOLD state: instructions refused until reset / re-init
+            self.outstanding.clear()
+            self.generation += 1
+            self.pending.clear()
+            self.seq_hold = True
+
+    def replaced(self) -> None:
+        self.initialized = False
+
+    def session_lost(self, session: _Session) -> None:
+        if self.initialized:
+            self.arm.protective_hold("LINK_LOST")
+            self.initialized = False
+
+    # ---------------------------------------------------------------- connect port
+    def serve_connect(self, sock: socket.socket) -> None:
+        framer = LineFramer(RMI_MAX_PACKET_BYTES)
+        deadline = time.monotonic() + 10.0
+        try:
+            while self.running and time.monotonic() < deadline:
+                try:
+                    data = sock.recv(4096)
+                except socket.timeout:
+                    continue
+                if not data:
+                    return
+                for item in framer.feed(data):
+                    reply = self._connect_reply(item)
+                    if reply is not None:
+                        sock.sendall(encode_packet(reply))
+        except OSError:
+            return
+        finally:
+            sock.close()
+
+    def _connect_reply(self, item):
+        if isinstance(item, ProtocolError):
+            return {"Command": "Unknown", "ErrorID": rmi_error_id("INVALID_PACKET")}
+        if not item.strip():
+            return None
+        try:
+            packet = decode_packet(item.rstrip(b"\r"))
+        except RmiProtocolError as error:
+            return {"Command": "Unknown", "ErrorID": rmi_error_id(error.error)}
+        if packet.get("Communication") == "FRC_Connect":
+            return {"Communication": "FRC_Connect", "ErrorID": 0, "PortNumber": self.session_port,
+                    "MajorVersion": 1, "MinorVersion": 0}
+        return {"Command": "Unknown", "ErrorID": rmi_error_id("UNKNOWN_COMMAND")}
+
+    # ---------------------------------------------------------------- session
+    def handle(self, session: _Session, item) -> None:
+        reply = self.item(session, item)
+        if reply is not None:
+            self.send(session, encode_packet(reply), reply=True)
+            if reply.get("Communication") == "FRC_Disconnect":
+                session.close()
+
+    def item(self, session: _Session, item):
+        """Answer one received RMI line (bytes or a framing error); None when no reply is due now.
+
+        Communication and Command packets are answered here at once. Instructions go, in order,
+        to the instruction worker (:meth:`worker`), which checks them off this thread and
+        answers a refused one at once and an accepted one when the robot reaches it.
+        """
+        if isinstance(item, ProtocolError):
+            return {"Command": "Unknown", "ErrorID": rmi_error_id("INVALID_PACKET")}
+        if not item.strip():
+            return None
+        try:
+            packet = decode_packet(item.rstrip(b"\r"))
+            category, name = packet_kind(packet)
+        except RmiProtocolError as error:
+            with self.arm.lock:
+                self.last_error = str(error)[:120]
+            return {"Command": "Unknown", "ErrorID": rmi_error_id(error.error)}
+        session.last_rx = time.monotonic()  # the watchdog counts valid packets only
+        try:
+            with self.arm.lock:
+                if category == "Communication":
+                    if name == "FRC_Disconnect":
+                        return {"Communication": name, "ErrorID": 0}
+                    return {"Communication": name, "ErrorID": rmi_error_id("UNKNOWN_COMMAND")}
+                if category == "Command":
+                    return self._command(name, packet)
+                self.pending.append((self.generation, session, name, packet))
+                self.work.notify_all()
+                return None
+        except RmiProtocolError as error:
+            with self.arm.lock:
+                self.last_error = str(error)[:120]
+            return {category: name, "ErrorID": rmi_error_id(error.error)}
+
+    def _command(self, name: str, packet: dict):
+        arm, engine = self.arm, self.arm.engine
+        ok = {"Command": name, "ErrorID": 0}
+        if name == "FRC_Initialize":
+            if arm.state in (RobotState.REGULAR, RobotState.PATH, RobotState.HOLDING) and not self.initialized:
+                raise RmiProtocolError("INVALID_STATE", f"another program is moving the robot ({arm.state.value})")
+            self.initialized, self.next_seq, self.seq_hold = True, 1, False
+            self.reset_queue()
+            engine.release()
+            arm.state = RobotState.HELD
+            return {**ok, "GroupMask": 1}
+        if name == "FRC_GetStatus":
+            return {**ok, "ServoReady": 1, "TPMode": 0, "RMIMotionStatus": 1 if engine.moving else 0,
+                    "ProgramStatus": 1 if self.initialized else 0, "SingleStepMode": 0,
+                    "NumberUTool": self.utool, "NextSequenceID": self.next_seq,
+                    "NumberUFrame": self.uframe, "Override": 100}
+        if name == "FRC_ReadCartesianPosition":
+            return {**ok, "TimeTag": self._time_tag(), "Configuration": self._configuration(),
+                    "Position": position_from_pose(engine.pose), "Group": 1}
+        if name == "FRC_ReadJointAngles":
+            return {**ok, "TimeTag": self._time_tag(), "JointAngle": angles_from_joints(engine.joints), "Group": 1}
+        if name == "FRC_GetUFrameUTool":
+            return {**ok, "UFrameNumber": self.uframe, "UToolNumber": self.utool, "Group": 1}
+        if name == "FRC_SetUFrameUTool":
+            uframe, utool = packet.get("UFrameNumber"), packet.get("UToolNumber")
+            if not (is_int(uframe) and 0 <= uframe <= 9):
+                raise RmiProtocolError("INVALID_UFRAME", f"UFrameNumber must be 0..9, got {str(uframe)[:20]}")
+            if not (is_int(utool) and 1 <= utool <= 10):
+                raise RmiProtocolError("INVALID_UTOOL", f"UToolNumber must be 1..10, got {str(utool)[:20]}")
+            self.uframe, self.utool = uframe, utool
+            return {**ok, "Group": 1}
+        if name == "FRC_ReadError":
+            return {**ok, "Count": 1, "ErrorData": self.last_error}
+        if name == "FRC_Pause":
+            engine.hold()
+            return ok
+        if name == "FRC_Continue":
+            if self.seq_hold:
+                raise RmiProtocolError("HOLD_STATE", "RMI is held after a refused instruction: FRC_Reset first")
+            engine.release()
+            return ok
+        if name == "FRC_Abort":
+            engine.hold()
+            arm.wait_standing()
+            self.reset_queue()
+            self.initialized = False
+            arm.state = RobotState.HELD
+            return ok
+        if name == "FRC_Reset":
+            self.seq_hold = False
+            arm.fault = ""
+            return ok
+        return {"Command": "Unknown", "ErrorID": rmi_error_id("UNKNOWN_COMMAND")}
+
+    def reset_queue(self) -> None:
+        """Forget every RMI instruction, checked or not (Abort, Initialize); robot standing (lock held)."""
+        self.generation += 1
+        self.pending.clear()
+        self.outstanding.clear()
+        self.arm.engine.clear()
+
+    def _time_tag(self) -> int:
+        return int((time.monotonic() - self._t0) * 1000) & 0x7FFFFFFF
+
+    def _configuration(self) -> dict:
+        joints = self.arm.engine.joints
+        front = 1 if abs(joints[0]) < 90.0 else 0
+        return {"UToolNumber": self.utool, "UFrameNumber": self.uframe, "Front": front, "Up": 1,
+                "Left": 0, "Flip": 1 if joints[4] > 0 else 0, "Turn4": 0, "Turn5": 0, "Turn6": 0}
+
+    # ---------------------------------------------------------------- instructions
+    def worker(self) -> None:
+        """Check queued RMI instructions in arrival order, the expensive part without the lock."""
+        while self.running:
+            with self.arm.lock:
+                while self.running and not self.pending:
+                    self.work.wait(0.1)
+                if not self.running:
+                    return
+                generation, session, name, packet = self.pending.popleft()
+            try:
+                self.check_instruction(generation, session, name, packet)
+            except Exception as error:  # noqa: BLE001 - a checker bug must hold the robot, not kill the thread
+                with self.arm.lock:
+                    self.arm.internal_fault(f"RMI instruction check failed: {error!r}")
+
+    def check_instruction(self, generation: int, session: _Session, name: str, packet: dict) -> None:
+        """Check one queued instruction and queue its motion or refuse it (worker thread)."""
+        seq = packet.get("SequenceID")
+        with self.arm.lock:
+            if generation != self.generation:
+                return  # aborted or re-initialised while it waited: dropped unanswered
+            try:
+                start_pose, start_joints, prepared = self._prepare(name, packet)
+            except RmiProtocolError as error:
+                self._refuse(session, name, seq, error)
+                return
+        try:
+            target, end_joints = self._target(name, seq, start_pose, start_joints, *prepared)
+        except RmiProtocolError as error:
+            with self.arm.lock:
+                if generation == self.generation:
+                    self._refuse(session, name, seq, error)
+            return
+        with self.arm.lock:
+            if generation != self.generation:
+                return
+            if self.seq_hold:  # held while this one was being checked
+                self._refuse(session, name, seq, RmiProtocolError("HOLD_STATE", "RMI is held"))
+                return
+            self.next_seq += 1
+            self.outstanding.add(seq)
+            self.chain = (target.pose.copy(), np.asarray(end_joints, dtype=float).copy())
+            self.arm.engine.append(target)
+
+    def _refuse(self, session: _Session, name: str, seq, error: RmiProtocolError) -> None:
+        """Answer a refused instruction and hold, as a real controller does on an instruction error
+        (called with the lock held; the PC recovers with FRC_Abort + FRC_Initialize, or FRC_Reset +
+        FRC_Continue)."""
+        if error.error != "HOLD_STATE":  # refusals while held are consequences: keep the cause readable
+            self.last_error = str(error)[:120]
+        self.seq_hold = True
+        self.arm.engine.hold()
+        known = name in _RMI_INSTRUCTIONS
+        reply = {"Instruction" if known else "Command": name if known else "Unknown", "ErrorID": rmi_error_id(error.error)}
+        if is_int(seq):
+            reply["SequenceID"] = seq
+        if self.session is session:
+            self.send(session, encode_packet(reply), reply=True)
+
+    def _prepare(self, name: str, packet: dict):
+        """Cheap checks of an instruction in order (lock held); returns its start and fields."""
+        if name not in _RMI_INSTRUCTIONS:
+            raise RmiProtocolError("UNKNOWN_INSTRUCTION", f"unknown instruction {name[:40]}")
+        if not self.initialized:
+            raise RmiProtocolError("NOT_INITIALIZED", "send FRC_Initialize first")
+        if self.seq_hold:
+            raise RmiProtocolError("HOLD_STATE", "RMI is held after a refused instruction: FRC_Reset first")
+        seq = packet.get("SequenceID")
+        if not is_int(seq) or seq != self.next_seq:
+            raise RmiProtocolError("INVALID_SEQUENCE", f"expected SequenceID {self.next_seq}, got {str(seq)[:20]}")
+        if len(self.outstanding) >= RMI_MAX_OUTSTANDING:
+            raise RmiProtocolError("QUEUE_FULL", f"at most {RMI_MAX_OUTSTANDING} instructions outstanding")
+        speed_type, speed = packet.get("SpeedType"), packet.get("Speed")
+        wanted_type = "Percent" if name == "FRC_JointMotion" else "mmSec"
+        if speed_type != wanted_type:
+            raise RmiProtocolError("INVALID_SPEED_TYPE", f"{name} needs SpeedType {wanted_type}, got {str(speed_type)[:20]}")
+        top = 100.0 if name == "FRC_JointMotion" else self.arm.max_speed_mm_s
+        if isinstance(speed, bool) or not isinstance(speed, (int, float)) or not 0 < speed <= top:
+            raise RmiProtocolError("INVALID_SPEED", f"Speed must be in (0, {top:g}], got {str(speed)[:20]}")
+        term = packet.get("TermType")
+        if term not in ("FINE", "CNT", "CR"):
+            raise RmiProtocolError("INVALID_TERM_TYPE", f"TermType must be FINE, CNT or CR, got {str(term)[:20]}")
+        pose = pose_from_position(packet.get("Position"))
+        engine = self.arm.engine
+        if engine.pending == 0 or self.chain is None:
+            start_pose, start_joints = engine.pose.copy(), engine.joints.copy()
+        else:
+            start_pose, start_joints = self.chain[0].copy(), self.chain[1].copy()
+        return start_pose, start_joints, (pose, float(speed), term == "FINE")
+
+    def _target(self, name: str, seq: int, start_pose, start_joints, pose, speed: float, fine: bool) -> tuple:
+        """Reach and straight-line checks (no lock: inverse kinematics is the costly part).
+
+        Returns ``(Target, end joints (6,))``; raises :class:`RmiProtocolError` ``UNREACHABLE``.
+        """
+        arm = self.arm
+        if name == "FRC_JointMotion":
+            problem = arm.target_problem(pose)
+            if problem:
+                raise RmiProtocolError("UNREACHABLE", problem)
+            joints = arm.kinematics.inverse(pose, seed_deg=start_joints)
+            return Target(pose, speed / 100.0, True, (self, (seq, name)), joints=joints), joints
+        if name == "FRC_LinearRelative":
+            # Offsets in the world frame: position added, W, P, R rotation applied before the start's.
+            start = matrix_from_pose(start_pose)
+            moved = np.eye(4)
+            moved[:3, :3] = rotation_from_wpr(*pose[3:]) @ start[:3, :3]
+            moved[:3, 3] = start[:3, 3] + pose[:3]
+            pose = pose_from_matrix(moved)
+        problem, joints = arm.line_problem(start_pose, start_joints, pose)
+        if problem:
+            raise RmiProtocolError("UNREACHABLE", problem)
+        return Target(pose, speed, fine, (self, (seq, name))), joints
+
+
+# ==================================================================== the controller
+class VirtualController:
+    """Simulated Arc Mate 100iB controller serving ASSYS/1 and RMI on loopback.
+
+    Parameters
+    ----------
+    host : str
+        Address to bind (keep ``127.0.0.1``).
+    port : int
+        ASSYS/1 port (0 = ephemeral). None disables the assys server.
+    rmi_port : int
+        RMI connect port (0 = ephemeral); the session port is the next free one. None disables RMI.
+    regular_program : array-like, shape (K, 6)
+        TCP poses (mm, deg) cycled by the regular program, K >= 1.
+    regular_speed_mm_s : float
+        TCP speed of the regular program, mm/s.
+    kinematics : ArmKinematics, optional
+        Arm and tool (default 100 mm tool along the flange z).
+    workspace_min_mm, workspace_max_mm : array-like, shape (3,)
+        Box (world frame, mm) every commanded target must lie in.
+    heartbeat_timeout_s : float
+        The robot is held when a connected PC sends nothing valid for this long (ASSYS/1;
+        RMI allows four times this, at least 1.2 s, then sends ``FRC_Terminate``).
+    accel_mm_s2, hold_decel_mm_s2 : float
+        Acceleration of moves and deceleration of a hold, mm/s^2.
+    max_speed_mm_s : float
+        Highest accepted TCP speed, mm/s.
+    tick_s : float
+        Motion interpolation period, s.
+    start_running : bool
+        Start the regular program at :meth:`start` instead of waiting for a RESUME.
+    faults : FaultInjection, optional
+
+    Attributes
+    ----------
+    arm : VirtualArm
+        The simulated arm both servers command.
+    """
+
+    def __init__(self, host: str = "127.0.0.1", port: int | None = 0, rmi_port: int | None = 0,
+                 regular_program=DEFAULT_REGULAR_PROGRAM, regular_speed_mm_s: float = 250.0,
+                 kinematics: ArmKinematics | None = None, workspace_min_mm=(-1500.0, -1500.0, 0.0),
+                 workspace_max_mm=(1500.0, 1500.0, 1800.0), heartbeat_timeout_s: float = 0.5,
+                 accel_mm_s2: float = 2000.0, hold_decel_mm_s2: float = 5000.0, max_speed_mm_s: float = 2000.0,
+                 tick_s: float = 0.008, start_running: bool = False, faults: FaultInjection | None = None):
+        if not heartbeat_timeout_s > 0:
+            raise ValueError(f"heartbeat_timeout_s must be > 0, got {heartbeat_timeout_s}")
+        self.host, self._port, self._rmi_port = host, port, rmi_port
+        self.arm = VirtualArm(regular_program, regular_speed_mm_s, kinematics, workspace_min_mm, workspace_max_mm,
+                              accel_mm_s2, hold_decel_mm_s2, max_speed_mm_s, tick_s)
+        self.heartbeat_timeout_s = float(heartbeat_timeout_s)
+        self.start_running = bool(start_running)
+        self.faults = faults or FaultInjection()
+        self.assys = _AssysServer(self.arm, self.faults, self.heartbeat_timeout_s)
+        self.rmi = _RmiServer(self.arm, self.faults, max(self.heartbeat_timeout_s, 0.3) * 4)
+        self.arm.add_server(self.assys)
+        self.arm.add_server(self.rmi)
+        self._listeners: list = []
+        self._threads: list = []
+        self._running = False
+        self.ports: dict = {}
+
+    # ================================================================ lifecycle
+    def start(self) -> dict:
+        """Bind the servers and start the motion thread.
+
+        Returns
+        -------
+        dict
+            Bound ports: ``{"assys": int, "rmi": int, "rmi_session": int}`` (absent keys for
+            disabled servers).
+        """
+        if self._running:
+            return self.ports
+        self._running = self.assys.running = self.rmi.running = True
+        if self._port is not None:
+            listener = self._listen(self._port)
+            self.ports["assys"] = listener.getsockname()[1]
+            self._spawn(self._accept_loop, listener, self.assys.serve, "assys", name="assys")
+        if self._rmi_port is not None:
+            connect = self._listen(self._rmi_port)
+            self.ports["rmi"] = connect.getsockname()[1]
+            session = self._listen_next_free(self.ports["rmi"] + 1 if self._rmi_port else 0)
+            self.ports["rmi_session"] = self.rmi.session_port = session.getsockname()[1]
+            self._spawn(self._accept_loop, connect, self.rmi.serve_connect, "rmi-connect", name="rmi-connect")
+            self._spawn(self._accept_loop, session, self.rmi.serve, "rmi-session", name="rmi-session")
+            self._spawn(self.rmi.worker, name="rmi-instructions")
+        self.arm.start()
+        if self.start_running:
+            with self.arm.lock:
+                self.arm.start_regular()
+        return dict(self.ports)
+
+    def stop(self) -> None:
+        """Stop the servers, close every session and join the threads."""
+        self._running = self.assys.running = self.rmi.running = False
+        with self.arm.lock:
+            self.rmi.work.notify_all()
+        for listener in self._listeners:
+            try:
+                listener.close()
+            except OSError:
+                pass
+        self.drop_link()
+        self.arm.stop()
+        for thread in self._threads:
+            thread.join(timeout=2.0)
+        self._threads, self._listeners = [], []
+
+    def __enter__(self):
+        self.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+
+    def _listen(self, port: int) -> socket.socket:
+        listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        listener.bind((self.host, port))
+        listener.listen(4)
+        listener.settimeout(0.1)
+        self._listeners.append(listener)
+        return listener
+
+    def _listen_next_free(self, first_port: int) -> socket.socket:
+        if first_port == 0:
+            return self._listen(0)
+        for port in range(first_port, min(first_port + 100, 65536)):
+            try:
+                return self._listen(port)
+            except OSError:
+                continue
+        return self._listen(0)
+
+    def _spawn(self, target, *args, name: str) -> None:
+        thread = threading.Thread(target=target, args=args, name=f"vc-{name}", daemon=True)
+        thread.start()
+        self._threads.append(thread)
+
+    def _accept_loop(self, listener: socket.socket, handler, name: str) -> None:
+        while self._running:
+            try:
+                sock, _ = listener.accept()
+            except socket.timeout:
+                continue
+            except OSError:
+                return
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            sock.settimeout(0.05)
+            threading.Thread(target=handler, args=(sock,), name=f"vc-{name}-conn", daemon=True).start()
+
+    # ================================================================ fixtures
+    @property
+    def kinematics(self) -> ArmKinematics:
+        return self.arm.kinematics
+
+    @property
+    def engine(self):
+        """The arm's :class:`~assys.sim.motion.MotionEngine` (test fixture)."""
+        return self.arm.engine
+
+    @property
+    def regular_program(self) -> np.ndarray:
+        return self.arm.regular_program
+
+    def tcp_pose(self) -> np.ndarray:
+        """Simulated TCP pose (6,), mm and deg, world frame (test / simulator fixture)."""
+        with self.arm.lock:
+            return self.arm.engine.pose.copy()
+
+    def joints(self) -> np.ndarray:
+        """Simulated joint angles (6,), degrees (test / simulator fixture)."""
+        with self.arm.lock:
+            return self.arm.engine.joints.copy()
+
+    @property
+    def state(self) -> RobotState:
+        """Controller state (test fixture)."""
+        with self.arm.lock:
+            return self.arm.state
+
+    @property
+    def fault(self) -> str:
+        """Latched fault code, ``""`` if none (test fixture)."""
+        with self.arm.lock:
+            return self.arm.fault
+
+    @property
+    def speed_mm_s(self) -> float:
+        """Current TCP path speed, mm/s (test fixture)."""
+        with self.arm.lock:
+            return self.arm.engine.velocity
+
+    def drop_link(self) -> None:
+        """Fault injection: close every session abruptly (the robot holds, as on a real cable cut)."""
+        self.assys.drop()
+        self.rmi.drop()
+
+    def send_garbage(self, data: bytes = b"\x00\xffgarbage \x07!!\n") -> None:
+        """Fault injection: write raw bytes to every open session."""
+        for session in (self.assys.session, self.rmi.session):
+            if session:
+                session.send(data)

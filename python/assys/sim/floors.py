@@ -2,8 +2,10 @@
 surfaces, and painted safety lines (white, yellow, yellow/black hazard stripes).
 
 A floor is drawn as a world-anchored texture (``texel_mm`` per texel, texel (0, 0) at world
-``(x0_mm, y0_mm)``), so painted lines sit at exact world positions and every camera sees the
-same paint. The tiled floor reproduces the legacy renderer's wrapped texture texel for texel.
+``(x0_mm, y0_mm)``); the tiled floor reproduces the legacy renderer's wrapped texture texel for
+texel. Painted lines are evaluated per camera pixel at the pixel's exact floor point (distance
+to the strip, anti-aliased over the pixel's footprint), so they sit at exact world positions
+and cost no new texture per scene.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["PaintedLine", "Floor", "floor_texture", "HAZARD_YELLOW_BGR", "PAINT_WHITE_BGR"]
+__all__ = ["PaintedLine", "Floor", "floor_texture", "paint_lines", "HAZARD_YELLOW_BGR", "PAINT_WHITE_BGR"]
 
 HAZARD_YELLOW_BGR = (18, 185, 232)
 HAZARD_BLACK_BGR = (28, 28, 30)
@@ -110,47 +112,58 @@ def _base(floor: Floor, seed: int, x0_mm: float, y0_mm: float, nx: int, ny: int,
     return grey[..., None] * np.array([1.0, 0.995, 0.985], np.float32)[None, None, :]
 
 
-def _paint(img: np.ndarray, line: PaintedLine, x0_mm: float, y0_mm: float, texel_mm: float, rng) -> None:
-    p0 = np.array(line.p0_mm)
-    p1 = np.array(line.p1_mm)
-    d = p1 - p0
-    length = float(np.linalg.norm(d))
-    if length <= 0:
-        return
-    d /= length
-    nrm = np.array([-d[1], d[0]])
-    hw = line.width_mm / 2.0
-    quad = np.array([p0 + nrm * hw, p1 + nrm * hw, p1 - nrm * hw, p0 - nrm * hw])
-    q = (quad - [x0_mm, y0_mm]) / texel_mm
-    lo = np.maximum(np.floor(q.min(axis=0)).astype(int) - 2, 0)
-    hi = np.minimum(np.ceil(q.max(axis=0)).astype(int) + 3, [img.shape[1], img.shape[0]])
-    if np.any(hi <= lo):
-        return
-    mask = np.zeros((hi[1] - lo[1], hi[0] - lo[0]), np.uint8)
-    cv2.fillConvexPoly(mask, np.round((q - lo) * 16).astype(np.int32), 255, cv2.LINE_AA, shift=4)
-    alpha = mask.astype(np.float32) / 255.0
-    roi = img[lo[1]:hi[1], lo[0]:hi[0]]
-    if line.style == "hazard":
-        yy, xx = np.mgrid[lo[1]:hi[1], lo[0]:hi[0]].astype(np.float32)
-        wx, wy = xx * texel_mm + x0_mm - p0[0], yy * texel_mm + y0_mm - p0[1]
-        s = wx * d[0] + wy * d[1]
-        t = wx * nrm[0] + wy * nrm[1]
-        phase = (s + t) / line.period_mm
-        k = line.period_mm / (2 * np.pi * texel_mm * np.sqrt(2.0))
-        w_yellow = np.clip(0.5 + k * np.cos(2 * np.pi * phase), 0.0, 1.0)[..., None]
-        paint = w_yellow * np.array(HAZARD_YELLOW_BGR, np.float32) + (1 - w_yellow) * np.array(HAZARD_BLACK_BGR, np.float32)
-    else:
-        colour = PAINT_WHITE_BGR if line.style == "white" else HAZARD_YELLOW_BGR
-        paint = np.broadcast_to(np.array(colour, np.float32), roi.shape).copy()
-    # worn paint: the concrete's structure shows through faintly
-    detail = roi.mean(axis=2, keepdims=True)
-    detail = detail / max(float(detail.mean()), 1.0)
-    paint = paint * (0.88 + 0.12 * detail) * (1.0 + 0.03 * rng.normal(0, 1, roi.shape[:2])[..., None])
-    roi += alpha[..., None] * (paint - roi)
+def paint_lines(img: np.ndarray, hits_xy: np.ndarray, footprint_mm: np.ndarray, lines) -> np.ndarray:
+    """Paint ``lines`` onto a camera's floor image, analytically per pixel.
+
+    Parameters
+    ----------
+    img : float32 (H, W, 3)  the unpainted floor as the camera sees it (modified in place)
+    hits_xy : (H, W, 2)  world xy each pixel sees on the floor (NaN: none), mm
+    footprint_mm : (H, W)  size of a pixel on the floor, mm (anti-aliasing width)
+    lines : sequence of PaintedLine
+    """
+    if not lines:
+        return img
+    detail = img.mean(axis=2)
+    mean = float(np.nanmean(detail)) if detail.size else 1.0
+    wear = 0.88 + 0.12 * detail / max(mean, 1.0)  # worn paint: the floor's structure shows through
+    fx, fy = hits_xy[..., 0], hits_xy[..., 1]
+    fp = np.maximum(footprint_mm, 0.5)
+    for line in lines:
+        p0 = np.array(line.p0_mm)
+        p1 = np.array(line.p1_mm)
+        d = p1 - p0
+        length = float(np.linalg.norm(d))
+        if length <= 0:
+            continue
+        d /= length
+        wx, wy = fx - p0[0], fy - p0[1]
+        s_al = wx * d[0] + wy * d[1]
+        t_ac = -wx * d[1] + wy * d[0]
+        # signed distance outside the strip (negative inside), box-filtered over the pixel
+        out = np.maximum(np.abs(t_ac) - line.width_mm / 2.0, np.maximum(-s_al, s_al - length))
+        with np.errstate(invalid="ignore"):
+            alpha = np.clip(0.5 - out / fp, 0.0, 1.0)
+        alpha[~np.isfinite(alpha)] = 0.0
+        if not alpha.any():
+            continue
+        if line.style == "hazard":
+            phase = (s_al + t_ac) / line.period_mm
+            k = line.period_mm / (2 * np.pi * fp * np.sqrt(2.0))
+            w_y = np.clip(0.5 + k * np.cos(2 * np.pi * phase), 0.0, 1.0)[..., None]
+            w_y[~np.isfinite(w_y)] = 0.0
+            paint = w_y * np.array(HAZARD_YELLOW_BGR, np.float32) + (1 - w_y) * np.array(HAZARD_BLACK_BGR, np.float32)
+        else:
+            colour = PAINT_WHITE_BGR if line.style == "white" else HAZARD_YELLOW_BGR
+            paint = np.broadcast_to(np.array(colour, np.float32), img.shape)
+        paint = paint * wear[..., None]
+        a = alpha[..., None].astype(np.float32)
+        img += a * (paint - img)
+    return img
 
 
 def floor_texture(floor: Floor, seed: int, x0_mm: float, y0_mm: float, nx: int, ny: int, texel_mm: float = 4.0):
-    """The floor as a world-anchored BGR texture.
+    """The unpainted floor as a world-anchored BGR texture (paint: :func:`paint_lines`).
 
     Returns
     -------
@@ -165,7 +178,4 @@ def floor_texture(floor: Floor, seed: int, x0_mm: float, y0_mm: float, nx: int, 
         mean = _floor_texture(seed + floor.seed).reshape(-1, 3).mean(axis=0)
     else:
         mean = base.reshape(-1, 3).mean(axis=0)
-    rng = np.random.default_rng(60_000 + seed + floor.seed)
-    for line in floor.lines:
-        _paint(base, line, x0_mm, y0_mm, texel_mm, rng)
     return np.clip(base + 0.5, 0, 255).astype(np.uint8), np.clip(mean, 0, 255)

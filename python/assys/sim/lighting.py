@@ -44,7 +44,7 @@ class Light:
     position_mm: tuple
     intensity: float = 1.0
     size_mm: tuple = (0.0, 0.0)
-    samples: int = 25
+    samples: int = 100
     falloff: bool = False
 
     def __post_init__(self):
@@ -131,17 +131,17 @@ class Exposure:
 
     def gain_map(self, width: int, height: int) -> np.ndarray:
         """Per-pixel, per-channel gain (height, width, 3) float32."""
-        out = np.empty((height, width, 3), np.float32)
-        x = (np.arange(width, dtype=np.float32) - (width - 1) / 2) / ((width - 1) / 2)
-        y = (np.arange(height, dtype=np.float32) - (height - 1) / 2) / ((height - 1) / 2)
-        X, Y = np.meshgrid(x, y)
-        basis = (X, Y, X * X, X * Y, Y * Y)
-        for c in range(3):
-            g = np.full((height, width), self.gain * self.wb_bgr[c], np.float32)
-            if self.field_bgr:
-                g *= 1.0 + sum(a * b for a, b in zip(self.field_bgr[c], basis))
-            out[..., c] = g
-        return out
+        if not self.field_bgr:
+            return np.broadcast_to(np.array(self.wb_bgr, np.float32) * np.float32(self.gain), (height, width, 3))
+        x = (np.arange(width, dtype=np.float64) - (width - 1) / 2) / ((width - 1) / 2)
+        y = (np.arange(height, dtype=np.float64) - (height - 1) / 2) / ((height - 1) / 2)
+        # separable: a_x x + a_xx x^2 over columns, a_y y + a_yy y^2 over rows, a_xy x y
+        a = np.array(self.field_bgr)  # (3, 5): x, y, x^2, xy, y^2
+        cols = a[:, 0:1] * x[None, :] + a[:, 2:3] * x[None, :] ** 2  # (3, W)
+        rows = a[:, 1:2] * y[None, :] + a[:, 4:5] * y[None, :] ** 2  # (3, H)
+        g = 1.0 + cols[:, None, :] + rows[:, :, None] + a[:, 3, None, None] * (y[:, None] * x[None, :])[None]
+        g *= (self.gain * np.array(self.wb_bgr))[:, None, None]
+        return np.ascontiguousarray(g.transpose(1, 2, 0), dtype=np.float32)
 
 
 def random_exposure(rng: np.random.Generator, gain_range=(0.75, 1.3), wb_spread: float = 0.05,
@@ -181,7 +181,9 @@ def floor_shadow(light: Light, hulls: list, extent_mm) -> FloorShadow | None:
     if not hulls:
         return None
     samples = light.sample_points()
-    res = 2.0 if light.is_point else 4.0
+    # hard shadows on a 2 mm raster; soft ones on 8 mm (their edges are wide) with 100 samples,
+    # each then worth 1 % of the light, so the samples' overlapping copies blend smoothly
+    res = 2.0 if light.is_point else 8.0
     projected = [[_projected_hull(L, h) for h in hulls] for L in samples]
     allp = np.vstack([p for per in projected for p in per])
     x_min, y_min, x_max, y_max = extent_mm

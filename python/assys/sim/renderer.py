@@ -228,20 +228,27 @@ class Renderer:
         return g
 
     def _world_floor(self, floor) -> "_WorldFloor":
-        wf = self._rt.floors.get(floor)
+        """The unpainted floor texture of ``floor`` (cached by kind and seed)."""
+        key = (floor.kind, floor.seed)
+        wf = self._rt.floors.get(key)
         if wf is None:
             from .floors import floor_texture
 
-            hits = [self._geometry(i).hits for i in range(len(self.cameras))]
-            pts = np.vstack([h[np.isfinite(h[..., 0])] for h in hits])
-            lo = np.maximum(pts.min(axis=0) - 100.0, -8000.0)
-            hi = np.minimum(pts.max(axis=0) + 100.0, 8000.0)
+            if self._rt.extent is None:
+                hits = [self._geometry(i).hits for i in range(len(self.cameras))]
+                pts = np.vstack([h[np.isfinite(h[..., 0])] for h in hits])
+                self._rt.extent = (np.maximum(pts.min(axis=0) - 100.0, -8000.0),
+                                   np.minimum(pts.max(axis=0) + 100.0, 8000.0))
+            lo, hi = self._rt.extent
             texel = self.TEXEL_MM
             x0, y0 = (np.floor(lo / texel) * texel).tolist()
             nx, ny = (int(v) for v in np.ceil((hi - [x0, y0]) / texel) + 2)
             tex, mean = floor_texture(floor, self._seed, x0, y0, nx, ny, texel)
             wf = _WorldFloor(tex, x0, y0, texel, mean, (x0, y0, x0 + nx * texel, y0 + ny * texel))
-            self._rt.floors[floor] = wf
+            if len(self._rt.floors) >= 8:
+                self._rt.floors.clear()
+                self._rt.floor_images.clear()
+            self._rt.floors[key] = wf
         return wf
 
     def floor_mean_bgr(self, floor=None) -> np.ndarray:
@@ -250,16 +257,33 @@ class Renderer:
 
         return self._world_floor(floor if floor is not None else Floor()).mean_bgr.copy()
 
-    def _floor_image(self, index: int, wf: "_WorldFloor", hits: np.ndarray, cache: bool) -> np.ndarray:
-        key = (index, id(wf))
+    def _floor_image(self, index: int, floor, hits: np.ndarray, cache: bool) -> np.ndarray:
+        """The (unlit) floor as camera ``index`` sees it at floor points ``hits``, float32 BGR."""
+        from .floors import paint_lines
+
+        key = (index, floor)
         if cache and key in self._rt.floor_images:
             return self._rt.floor_images[key]
+        wf = self._world_floor(floor)
         mx = ((hits[..., 0] - wf.x0) / wf.texel).astype(np.float32)
         my = ((hits[..., 1] - wf.y0) / wf.texel).astype(np.float32)
         bad = ~np.isfinite(mx)
         mx[bad], my[bad] = -1e6, -1e6
         img = cv2.remap(wf.texture, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT).astype(np.float32)
+        if floor.lines:
+            cam = self.cameras[index]
+            w, h = cam.image_size
+            fp = self._geometry(index).footprint
+            for line in floor.lines:
+                rect = _line_rect(cam, line, w, h)
+                if rect is None:
+                    continue
+                x0, x1, y0, y1 = rect
+                roi = img[y0:y1, x0:x1]
+                paint_lines(roi, hits[y0:y1, x0:x1], fp[y0:y1, x0:x1], (line,))
         if cache:
+            if len(self._rt.floor_images) >= 24:
+                self._rt.floor_images.clear()
             self._rt.floor_images[key] = img
         return img
 
@@ -275,6 +299,7 @@ class Renderer:
         items, objects = compile_scene(scene)
         floor = scene.floor if scene.floor is not None else Floor()
         wf = self._world_floor(floor)
+        wf = _WorldFloor(wf.texture, wf.x0, wf.y0, wf.texel, wf.mean_bgr, wf.extent, floor)
         shadows = []
         if scene.lighting is not None and scene.lighting.lights:
             hulls = hulls_for_shadows(items)
@@ -292,12 +317,21 @@ class Renderer:
             key = (index, light)
             direct = self._rt.floor_direct.get(key)
             if direct is None:
-                pts = np.column_stack([g.hits.reshape(-1, 2), np.zeros(g.hits.shape[0] * g.hits.shape[1])])
+                # the direct term is smooth over the floor: evaluate every 8th pixel, interpolate
+                coarse = g.hits[::8, ::8]
+                pts = np.column_stack([coarse.reshape(-1, 2), np.zeros(coarse.shape[0] * coarse.shape[1])])
                 ok = np.isfinite(pts[:, 0])
                 d = np.zeros(len(pts), np.float32)
                 up = np.tile([0.0, 0.0, 1.0], (int(ok.sum()), 1))
                 d[ok] = lighting.direct(k, pts[ok], up)
-                direct = d.reshape(hits.shape[:2])
+                d = d.reshape(coarse.shape[:2])
+                hh, ww = hits.shape[:2]
+                # coarse sample (i, j) sits at pixel (8i, 8j): map pixel centres onto it exactly
+                mx = np.tile((np.arange(ww, dtype=np.float32) / 8.0)[None, :], (hh, 1))
+                my = np.tile((np.arange(hh, dtype=np.float32) / 8.0)[:, None], (1, ww))
+                direct = cv2.remap(d, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+                if len(self._rt.floor_direct) > 64:
+                    self._rt.floor_direct.clear()
                 self._rt.floor_direct[key] = direct
             unshadowed += direct
             sh = shadows[k]
@@ -357,11 +391,10 @@ class Renderer:
             raise ValueError(f"jitter_px must be sub-pixel (|du|, |dv| <= 0.5), got ({du}, {dv}) for view {index}")
         jittered = bool(du or dv)
         if jittered:
-            rays_j = g.rays + du * g.ru + dv * g.rv
-            hits = _floor_hits(g.origin, rays_j)
+            hits = g.hits + du * g.hu + dv * g.hv  # the floor-hit field is smooth: first order suffices
         else:
             hits = g.hits
-        floor = self._floor_image(index, wf, hits, cache=not jittered)
+        floor = self._floor_image(index, wf.floor, hits, cache=not jittered)
         lighting = scene.lighting
         if lighting is not None and lighting.lights:
             factor, _ratio = self._floor_light(index, lighting, shadows, hits)
@@ -383,8 +416,8 @@ class Renderer:
             # Pass 2: pixels on an outline, a face edge or a decal edge get s x s rays.
             key = np.where(i_buf >= 0, i_buf * 8 + f_buf, -1)
             edge = _differs_from_neighbours(key)
-            grey = img.max(axis=2)
-            cdiff = _differs_from_neighbours(grey, threshold=10.0) & (i_buf >= 0)
+            grey = np.maximum(np.maximum(img[..., 0], img[..., 1]), img[..., 2])
+            cdiff = _differs_from_neighbours(grey, threshold=16.0) & (i_buf >= 0)
             edge |= cdiff
             ys, xs = np.nonzero(edge)
             self._rt.last_counts = (len(solid), len(ys))
@@ -423,7 +456,7 @@ class Renderer:
             img *= gain
         return np.clip(img + 0.5, 0, 255).astype(np.uint8)
 
-    AA_SAMPLES = 4  # rays per pixel side on edges (16 per edge pixel)
+    AA_SAMPLES = 3  # rays per pixel side on edges (9 per edge pixel)
 
     def view_truth(self, scene: CellScene, index: int) -> "ViewTruth":
         """What each pixel centre of view ``index`` sees, exactly (the calibrated camera, no
@@ -503,6 +536,7 @@ class _RayTracerCache:
         self.floor_images: dict = {}
         self.floor_direct: dict = {}
         self.scene_state = None
+        self.extent = None
 
 
 @dataclass
@@ -513,6 +547,7 @@ class _WorldFloor:
     texel: float
     mean_bgr: np.ndarray
     extent: tuple
+    floor: object = None
 
 
 def _floor_hits(origin: np.ndarray, rays: np.ndarray) -> np.ndarray:
@@ -534,6 +569,9 @@ class _CameraRays:
     ru: np.ndarray
     rv: np.ndarray
     hits: np.ndarray
+    footprint: np.ndarray  # size of a pixel on the floor, mm (H, W)
+    hu: np.ndarray  # d hits / du, mm per px (H, W, 2)
+    hv: np.ndarray
 
     @classmethod
     def build(cls, cam: Camera) -> "_CameraRays":
@@ -550,8 +588,11 @@ class _CameraRays:
         # central differences (one-sided at the border): second-order accurate for the smooth lens
         ru, rv = np.gradient(rays, axis=1), np.gradient(rays, axis=0)
         origin = cam.center_world
-        return cls(origin, rays.astype(np.float32), ru.astype(np.float32), rv.astype(np.float32),
-                   _floor_hits(origin, rays))
+        hits = _floor_hits(origin, rays)
+        hu, hv = np.gradient(hits, axis=1), np.gradient(hits, axis=0)
+        footprint = np.sqrt(np.linalg.norm(hu, axis=2) * np.linalg.norm(hv, axis=2)).astype(np.float32)
+        return cls(origin, rays.astype(np.float32), ru.astype(np.float32), rv.astype(np.float32), hits, footprint,
+                   hu.astype(np.float32), hv.astype(np.float32))
 
 
 def _projected_rect(cam: Camera, lo: np.ndarray, hi: np.ndarray, w: int, h: int):
@@ -568,6 +609,28 @@ def _projected_rect(cam: Camera, lo: np.ndarray, hi: np.ndarray, w: int, h: int)
     y0 = max(int(np.floor(uv[:, 1].min())) - 2, 0)
     x1 = min(int(np.ceil(uv[:, 0].max())) + 3, w)
     y1 = min(int(np.ceil(uv[:, 1].max())) + 3, h)
+    if x1 <= x0 or y1 <= y0:
+        return None
+    return (x0, x1, y0, y1)
+
+
+def _line_rect(cam: Camera, line, w: int, h: int):
+    """Pixel rectangle around a painted line's strip on the floor (None: out of view)."""
+    p0, p1 = np.array(line.p0_mm), np.array(line.p1_mm)
+    d = p1 - p0
+    n = np.array([-d[1], d[0]]) / max(np.linalg.norm(d), 1e-9) * (line.width_mm / 2.0 + 10.0)
+    s = np.linspace(0.0, 1.0, 65)[:, None]
+    pts = np.vstack([p0 + n + s * d, p0 - n + s * d])
+    uv = cam.project(np.column_stack([pts, np.zeros(len(pts))]))
+    uv = uv[np.isfinite(uv[:, 0])]
+    inside = (uv[:, 0] > -w) & (uv[:, 0] < 2 * w) & (uv[:, 1] > -h) & (uv[:, 1] < 2 * h)
+    uv = uv[inside]  # far-off samples can fold over in the lens model
+    if len(uv) == 0:
+        return None
+    x0 = max(int(np.floor(uv[:, 0].min())) - 3, 0)
+    y0 = max(int(np.floor(uv[:, 1].min())) - 3, 0)
+    x1 = min(int(np.ceil(uv[:, 0].max())) + 4, w)
+    y1 = min(int(np.ceil(uv[:, 1].max())) + 4, h)
     if x1 <= x0 or y1 <= y0:
         return None
     return (x0, x1, y0, y1)

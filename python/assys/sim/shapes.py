@@ -263,14 +263,15 @@ def intersect(prim: Primitive, origin: np.ndarray, dirs: np.ndarray, t_max=None)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         if isinstance(prim, (Box, Prism)):
             n, d = _planes(prim)
-            a = v @ n.T
-            b = d - (o @ n.T if o.ndim == 2 else (n @ o)[None, :])
+            # (P, N) layout: reductions over the few planes run along the slow axis (fast in numpy)
+            a = n @ v.T
+            b = d[:, None] - (n @ o.T if o.ndim == 2 else (n @ o)[:, None])
             tt = b / a
             t_in_all = np.where(a < 0, tt, -np.inf)
-            t_in = t_in_all.max(axis=1)
-            face = t_in_all.argmax(axis=1).astype(np.int8)
-            t_out = np.where(a > 0, tt, np.inf).min(axis=1)
-            miss = np.any((a == 0) & (b < 0), axis=1) | (t_in > t_out) | (t_in <= 0)
+            t_in = t_in_all.max(axis=0)
+            face = t_in_all.argmax(axis=0).astype(np.int8)
+            t_out = np.where(a > 0, tt, np.inf).min(axis=0)
+            miss = np.any((a == 0) & (b < 0), axis=0) | (t_in > t_out) | (t_in <= 0)
             t = np.where(miss, np.inf, t_in)
         elif isinstance(prim, Cylinder):
             oc = (o[..., :2] - prim.center_xy_mm)
@@ -388,7 +389,7 @@ def surface_uv(prim: Primitive, points: np.ndarray, face: np.ndarray) -> np.ndar
 
 
 # -- obstacles: groups of primitives with materials ---------------------------------------------
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Obstacle:
     """A physical object: primitives (their union is the object) with a material each.
 

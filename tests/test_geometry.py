@@ -168,7 +168,7 @@ def test_triangulate_bad_input_is_value_error(rig, pixels, message):
 
 
 def test_triangulate_needs_two_cameras(rig):
-    with pytest.raises(ValueError, match="at least two"):
+    with pytest.raises(ValueError, match="at least 2 cameras"):
         triangulate([rig["cam1"]], [np.zeros((1, 2))])
 
 

@@ -14,11 +14,12 @@ import pytest
 
 from assys.avoidance.clearance import matrix_from_quat, quat_from_pose, quat_slerp
 from assys.box import Box
+from assys.perception.arm_mask import ArmEraser, box_meets_arm, capsule_mask
 from assys.robot import ArmKinematics
-from assys.sim.motion import MotionEngine, Target
+from assys.robot.motion import MotionEngine, Target
 from assys.run_config import ConfigError, ConfigWatcher, load_cell_config
 from assys.supervisor import ALLOWED, EventLog, State, SupervisorConfig, Timings
-from assys.perception.arm_mask import ArmEraser, box_meets_arm, capsule_mask
+from assys.supervisor.regular_program import RegularProgram
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "docs" / "cell.example.toml"
 
@@ -215,34 +216,151 @@ def _bare_supervisor(program):
     from assys.supervisor.core import Supervisor
 
     sup = Supervisor.__new__(Supervisor)
-    sup.regular_program = np.asarray(program, float)
+    sup.program = RegularProgram(program)
+    sup.regular_program = sup.program.poses
     sup.tool = Tool(150.0, 25.0)
     sup.avoidance = AvoidanceConfig(clearance_mm=20.0)
     sup.config = SupervisorConfig()
     return sup
 
 
+def test_regular_program_rejects_what_is_not_finite_k_by_6_poses():
+    for bad in ([], [[1, 2, 3]], [[0, 0, 0, 0, 0, float("nan")]], np.zeros((2, 6, 1))):
+        with pytest.raises(ValueError, match="shape"):
+            RegularProgram(bad)
+    assert RegularProgram([[0, 0, 0, 0, 0, 0]] * 3).next_index(2) == 0
+
+
 def test_heading_index_follows_the_motion_direction():
-    program = [[800, -500, 400, 180, 0, 0], [800, 500, 400, 180, 0, 0]]
-    sup = _bare_supervisor(program)
-    sup._pose_history = [np.array([800.0, y, 400, 180, 0, 0]) for y in (100, 120, 140)]
-    assert sup._heading_index() == 1  # heading for +y
-    sup._pose_history = sup._pose_history[::-1]
-    assert sup._heading_index() == 0
+    program = RegularProgram([[800, -500, 400, 180, 0, 0], [800, 500, 400, 180, 0, 0]])
+    history = [np.array([800.0, y, 400, 180, 0, 0]) for y in (100, 120, 140)]
+    assert program.heading_index(history) == 1  # heading for +y
+    assert program.heading_index(history[::-1]) == 0
+    assert RegularProgram([[800, 0, 400, 180, 0, 0]]).heading_index(history) == 0
+    sup = _bare_supervisor(program.poses)  # the supervisor asks with its recent poses
+    sup._pose_history = history
+    assert sup._heading_index() == 1
 
 
 def test_blocked_leg_against_a_box_on_the_sweep_and_one_beside_it():
-    program = [[800, -500, 400, 180, 0, 0], [800, 500, 400, 180, 0, 0]]
-    sup = _bare_supervisor(program)
-    sup._goal_index = 0
-    sup._pose = np.array(program[1], float)
+    from assys.avoidance import Tool
+
+    program = RegularProgram([[800, -500, 400, 180, 0, 0], [800, 500, 400, 180, 0, 0]])
+    tool = Tool(150.0, 25.0)
+    start = program.poses[1]
     on_path = Box.on_floor(800.0, 0.0, (300.0, 300.0, 400.0), 20.0, )
     on_path = Box(on_path.center_mm, on_path.size_mm, 20.0, uncertainty_mm=1.0)
-    assert sup._blocked_leg(on_path) == 0
-    # 400 mm beside the sweep: tool radius 25 + clearance 20 + 3 x 1 mm is far less
+    # tool radius 25 + clearance 20 + 3 x 1 mm uncertainty
+    assert program.blocked(0, start, on_path, tool, 48.0, 10.0)
+    # 400 mm beside the sweep: far more than 48 mm
     beside = Box(np.array([1300.0, 0.0, 200.0]), np.array([300.0, 300.0, 400.0]), 0.0, uncertainty_mm=1.0)
-    assert sup._blocked_leg(beside) is None
-    # low box under the sweep: top at 300 mm, the TCP at 400 mm: 100 mm > 48 mm needed
+    assert not program.blocked(0, start, beside, tool, 48.0, 10.0)
+    # low box under the sweep: top at 300 mm, the TCP at 400 mm: 100 mm > 48 mm needed, < 101 mm
     low = Box(np.array([800.0, 0.0, 150.0]), np.array([300.0, 300.0, 300.0]), 0.0, uncertainty_mm=1.0)
-    assert sup._blocked_leg(low) is None
-    assert math.isclose(sup.tool.radius_mm + 20.0 + 3.0, 48.0)
+    assert not program.blocked(0, start, low, tool, 48.0, 10.0)
+    assert program.blocked(0, start, low, tool, 101.0, 10.0)
+    # the supervisor asks with tool radius + its clearance
+    sup = _bare_supervisor(program.poses)
+    sup._goal_index, sup._pose = 0, np.array(start, float)
+    assert math.isclose(sup.tool.radius_mm + sup._clearance_mm(on_path), 48.0)
+    assert sup._blocked_leg(on_path) and not sup._blocked_leg(beside) and not sup._blocked_leg(low)
+
+
+def test_every_running_state_has_a_handler_and_fault_and_stopped_none():
+    from assys.supervisor.core import Supervisor
+
+    for state in State:
+        if state in (State.FAULT, State.STOPPED):
+            assert state not in Supervisor.ON_STATE
+        else:
+            assert callable(Supervisor.ON_STATE[state]), state
+
+
+def test_camera_health_problem_names_the_camera_and_the_cause():
+    from assys.cameras import CameraHealth
+
+    def health(state="streaming", age=0.03, frozen=0.0, error=""):
+        return CameraHealth("cam2", "http://fake", state, 20.0, 10, age, age, frozen, 4 if frozen else 0,
+                            0, 0, age, error, 0, 0, None)
+
+    assert health().problem() == "" and health().problem(0.2) == ""
+    assert health(state="backoff", error="refused").problem() == \
+        "camera cam2 is not streaming (state backoff, last error: refused)"
+    assert health(frozen=0.3).problem() == "camera cam2 repeats one picture (frozen camera) for 300 ms, 4 repeats"
+    assert health(age=0.5).problem() == ""  # age only matters when a limit is given
+    assert "500 ms old > 200 ms" in health(age=0.5).problem(0.2)
+    assert "no picture yet" in health(age=None).problem(0.2)
+
+
+class _StandingLink:
+    """A controller that is always connected and holds at once; counts the holds."""
+
+    connected = True
+
+    def __init__(self):
+        import queue
+
+        self.events = queue.Queue()
+        self.holds = 0
+
+    def hold(self, timeout_s=5.0):
+        self.holds += 1
+        return np.array([800.0, 0.0, 400.0, 180.0, 0.0, 0.0])
+
+
+class _HealthyRig:
+    """Camera streams that are all streaming and hand out a (fake) synchronised set."""
+
+    max_age_s = 0.2
+
+    def __init__(self, names):
+        from types import SimpleNamespace
+
+        self.cameras = [SimpleNamespace(name=n) for n in names]
+        self._frames = tuple(SimpleNamespace(repeated=False, seq=1) for _ in names)
+
+    def health(self):
+        from assys.cameras import CameraHealth
+
+        return [CameraHealth(c.name, "http://fake", "streaming", 20.0, 9, 0.01, 0.01, 0.0, 0, 0, 0, 0.01, "", 0, 0,
+                             None) for c in self.cameras]
+
+    def latest(self):
+        from assys.cameras import SyncResult
+
+        return SyncResult(self._frames, "", 0.0, (0.0,) * len(self.cameras), (), 0.0)
+
+
+def test_hold_and_reset_requests_from_another_thread_are_carried_out_by_the_loop():
+    import threading
+
+    from assys.sim import default_rig
+    from assys.supervisor.core import Supervisor
+
+    calibration = default_rig()
+    link = _StandingLink()
+    sup = Supervisor(_HealthyRig([c.name for c in calibration.cameras]), calibration, link,
+                     [[800, -500, 400, 180, 0, 0], [800, 500, 400, 180, 0, 0]])
+    parked = threading.Event()
+    sup._thread = threading.Thread(target=parked.wait, daemon=True)  # stands in for a running loop
+    sup._thread.start()
+    try:
+        sup.request_hold("test button")
+        assert link.holds == 1  # the robot is told at once ...
+        assert sup.state is State.STARTING  # ... but only the loop changes the loop's fields
+        sup._drain_requests()  # what the loop does between the slices of its wait
+        assert sup.state is State.FAULT and "hold requested: test button" in sup.snapshot()["reason"]
+        assert link.holds == 2
+        answer = []
+        asker = threading.Thread(target=lambda: answer.append(sup.request_reset()))
+        asker.start()
+        asker.join(0.2)
+        assert asker.is_alive() and sup.state is State.FAULT  # waiting for the loop
+        sup._drain_requests()
+        asker.join(2.0)
+        assert answer == [True] and sup.state is State.RESUME
+    finally:
+        parked.set()
+        sup._thread.join(1.0)
+    sup._thread = None  # no loop: a request is carried out by the caller
+    assert sup.request_reset() is False and "not in FAULT" in sup.snapshot()["reason"]

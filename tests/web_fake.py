@@ -126,7 +126,6 @@ class FakeSupervisor:
 
 
 # ------------------------------------------------------------------ a realistic picture of the cell
-_BOX_EDGES = ((0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7))
 DEFAULT_OBSTACLE = {"center_mm": [950.0, 120.0, 200.0], "size_mm": [300.0, 300.0, 400.0], "yaw_deg": 20.0,
                     "uncertainty_mm": 4.0}
 
@@ -144,25 +143,15 @@ def detour_path(obstacle=DEFAULT_OBSTACLE, step_mm: float = 50.0) -> list:
 def sim_views_with_overlays(obstacle=DEFAULT_OBSTACLE) -> list:
     """The three simulated views (JPEG bytes) with the reconstructed box and its top corners drawn."""
     from assys.box import Box
+    from assys.perception.overlay import draw_view, encode_jpeg
     from assys.sim import SimulatedCell
 
     box = Box(obstacle["center_mm"], obstacle["size_mm"], obstacle["yaw_deg"])
     cell = SimulatedCell()
     views = cell.views(cell.scene.with_obstacle(box))
-    out = []
-    for img, cam in zip(views, cell.rig.cameras):
-        img = img.copy()
-        corners = box.corners()
-        for a, b in _BOX_EDGES:
-            seg = cam.project(np.linspace(corners[a], corners[b], 20))
-            cv2.polylines(img, [np.round(seg * 4).astype(np.int32)], False, (60, 220, 60), 2, cv2.LINE_AA, shift=2)
-        for p in cam.project(corners[4:]):
-            cv2.circle(img, (int(round(p[0])), int(round(p[1]))), 6, (40, 40, 255), 2, cv2.LINE_AA)
-        cv2.putText(img, cam.name, (10, 26), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (255, 255, 255), 2, cv2.LINE_AA)
-        ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 85])
-        assert ok
-        out.append(buf.tobytes())
-    return out
+    cams = cell.rig.cameras
+    return [encode_jpeg(draw_view(img, cams, i, box=box, pixels=cams[i].project(box.top_corners())), 85)
+            for i, img in enumerate(views)]
 
 
 def avoiding_fake() -> FakeSupervisor:

@@ -42,6 +42,9 @@ class Box:
     yaw_deg: float = 0.0
     uncertainty_mm: float = field(default=float("nan"), compare=False)
 
+    EDGES = ((0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7))
+    """The 12 edges as index pairs into :meth:`corners` (bottom ring, top ring, the four uprights)."""
+
     def __post_init__(self):
         center = np.asarray(self.center_mm, dtype=float).reshape(-1)
         size = np.asarray(self.size_mm, dtype=float).reshape(-1)

@@ -2,7 +2,8 @@
 
 Owns the Python face of the C++ camera core (``assys._core``): :class:`Camera` (intrinsics,
 distortion, ``cam_from_world`` pose, image size), :class:`CameraRig` (named cameras saved as one
-file), :func:`fundamental_matrix` and :func:`triangulate`. Inputs are validated here so that a
+file), :func:`fundamental_matrix`, :func:`triangulate` and :func:`check_cameras` (the one
+camera-list check of every N-view function: triangulation, matching). Inputs are validated here so that a
 wrong shape, dtype, NaN or singular matrix is a ``ValueError`` naming the problem.
 
 Conventions: world = robot base frame (mm); ``X_cam = R @ X_world + t``; pixels x right, y down;
@@ -21,7 +22,7 @@ import numpy as np
 
 from . import _core
 
-__all__ = ["Camera", "CameraRig", "TriangulationResult", "fundamental_matrix", "triangulate"]
+__all__ = ["Camera", "CameraRig", "TriangulationResult", "check_cameras", "fundamental_matrix", "triangulate"]
 
 
 def _as_matrix(value, shape: tuple, name: str) -> np.ndarray:
@@ -420,6 +421,26 @@ class TriangulationResult:
         return np.nanmax(self.reprojection_error, axis=1)
 
 
+def check_cameras(cameras: Sequence[Camera] | CameraRig, minimum: int, needs: str) -> list:
+    """``cameras`` as a list of :class:`Camera`, at least ``minimum`` of them, or a ``ValueError``.
+
+    Parameters
+    ----------
+    cameras : sequence of Camera or CameraRig
+    minimum : int
+        Fewest cameras the caller can work with.
+    needs : str
+        What needs them, for the message: ``"<needs> needs at least <minimum> cameras, got <n>"``.
+    """
+    cams = list(cameras)
+    if len(cams) < minimum:
+        raise ValueError(f"{needs} needs at least {minimum} cameras, got {len(cams)}")
+    for i, cam in enumerate(cams):
+        if not isinstance(cam, Camera):
+            raise ValueError(f"cameras[{i}] must be an assys.Camera, got {type(cam).__name__}")
+    return cams
+
+
 def triangulate(cameras: Sequence[Camera] | CameraRig, pixels: Sequence, undistort: bool = True) -> TriangulationResult:
     """N-view linear (DLT) triangulation, chapter eq. 2 for any number of views.
 
@@ -439,12 +460,7 @@ def triangulate(cameras: Sequence[Camera] | CameraRig, pixels: Sequence, undisto
         On mismatched counts or shapes, partial NaN rows, points seen by fewer than two views,
         or a degenerate configuration with no finite solution.
     """
-    cams = list(cameras)
-    if len(cams) < 2:
-        raise ValueError(f"triangulation needs at least two cameras, got {len(cams)}")
-    for i, cam in enumerate(cams):
-        if not isinstance(cam, Camera):
-            raise ValueError(f"cameras[{i}] must be an assys.Camera, got {type(cam).__name__}")
+    cams = check_cameras(cameras, 2, "triangulation")
     pixels = list(pixels)
     if len(pixels) != len(cams):
         raise ValueError(f"need one pixel array per camera: {len(cams)} cameras, {len(pixels)} arrays")

@@ -12,7 +12,7 @@ from typing import Sequence
 import numpy as np
 
 from . import _core
-from .geometry import Camera, _as_points
+from .geometry import Camera, _as_points, check_cameras
 
 __all__ = ["match_views", "ViewMatcher"]
 
@@ -35,12 +35,7 @@ class ViewMatcher:
 
     def __init__(self, cameras: Sequence[Camera], tol_px: float = 2.0, min_sin_angle: float = 0.25,
                  ambiguity_ratio: float = 1.5, ambiguity_margin_px: float = 0.1, min_views: int = 3):
-        cams = list(cameras)
-        if len(cams) < 3:
-            raise ValueError(f"matching needs at least 3 cameras (the third view resolves the epipolar ambiguity), got {len(cams)}")
-        for i, c in enumerate(cams):
-            if not isinstance(c, Camera):
-                raise ValueError(f"cameras[{i}] must be an assys.Camera, got {type(c).__name__}")
+        cams = check_cameras(cameras, 3, "matching (the third view resolves the epipolar ambiguity)")
         if not tol_px > 0:
             raise ValueError(f"tol_px must be > 0, got {tol_px}")
         if not 2 <= int(min_views) <= len(cams):

@@ -116,6 +116,27 @@ class CameraHealth:
     connections: int = 0
     backoff_s: float = 0.0
 
+    def problem(self, max_age_s: Optional[float] = None) -> str:
+        """Why this camera does not deliver live pictures, as a sentence naming it; "" when it does.
+
+        Not streaming (connecting, waiting to reconnect, stopped), repeating one byte-identical
+        picture (a frozen camera: real sensors have noise), and, when ``max_age_s`` is given, no
+        picture yet or a newest picture older than ``max_age_s`` (s).
+        """
+        if self.state != "streaming":
+            return (f"camera {self.name} is not streaming (state {self.state}"
+                    + (f", last error: {self.last_error}" if self.last_error else "") + ")")
+        if self.frozen_for_s and self.frozen_for_s > 0:
+            return (f"camera {self.name} repeats one picture (frozen camera) for "
+                    f"{self.frozen_for_s * 1e3:.0f} ms, {self.repeated_frames} repeats")
+        if max_age_s is not None:
+            if self.last_frame_age_s is None:
+                return f"camera {self.name} has no picture yet"
+            if self.last_frame_age_s > max_age_s:
+                return (f"camera {self.name}: newest picture {self.last_frame_age_s * 1e3:.0f} ms old "
+                        f"> {max_age_s * 1e3:.0f} ms")
+        return ""
+
     def summary(self) -> str:
         """One line for logs and refusal messages."""
         age = "never" if self.last_frame_age_s is None else f"{self.last_frame_age_s * 1e3:.0f} ms"

@@ -1,13 +1,21 @@
-"""Pictures of what perception saw: overlays on the camera views and a 3D plot of the box.
+"""Pictures of what perception saw: the one place overlays are drawn, and a 3D plot of the box.
 
-Users look rather than read: the three views with the watched object region and square top face,
-the CSS corners, the epipolar lines of one matched corner in the other views, and the box
-reprojected; and a 3D plot of the reconstructed points, the box and the cameras.
+Users look rather than read. Owns the drawing primitives (:func:`draw_box`: a box's
+:attr:`~assys.Box.EDGES` projected; :func:`draw_epipolar`: the epipolar curve of a pixel in another
+view; :func:`draw_corners`; :func:`draw_marks`), the composed pictures built from them
+(:func:`draw_view`: one camera view with the erased arm region, the watched regions, the CSS
+corners, the epipolar line of one matched corner and the reprojected box; :func:`draw_views`:
+the views side by side; :func:`draw_reconstruction`), :func:`encode_jpeg` and
+:func:`plot_reconstruction_3d`. The supervisor's dashboard pictures, ``assys demo`` and
+``assys perceive`` all draw through here. Pixels are distorted image pixels (x right, y down);
+lines are drawn with 2 bits of sub-pixel precision and bent by the lens where they are lines
+in the world.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Optional
 
 import cv2
 import numpy as np
@@ -15,80 +23,138 @@ import numpy as np
 from ..box import Box
 from ..geometry import fundamental_matrix
 
-__all__ = ["draw_views", "draw_reconstruction", "plot_reconstruction_3d"]
+__all__ = ["draw_box", "draw_corners", "draw_epipolar", "draw_marks", "draw_reconstruction", "draw_view",
+           "draw_views", "encode_jpeg", "plot_reconstruction_3d"]
 
-BOX_EDGES = ((0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7))
-_EPIPOLAR_COLOURS = ((255, 0, 255), (255, 255, 0), (0, 165, 255))
-
-
-def _project_box_edges(img, cam, box: Box, colour, thickness=1) -> None:
-    corners = box.corners()
-    for a, b in BOX_EDGES:
-        seg = cam.project(np.linspace(corners[a], corners[b], 24))
-        if np.all(np.isfinite(seg)):
-            cv2.polylines(img, [np.round(seg * 4).astype(np.int32)], False, colour, thickness, cv2.LINE_AA, shift=2)
+GREEN, RED, YELLOW, CYAN, MAGENTA, WHITE = (60, 220, 60), (40, 40, 255), (0, 230, 255), (255, 200, 0), (200, 60, 200), \
+    (255, 255, 255)
+_SHIFT = 2  # sub-pixel bits of the drawing calls
+_SCALE = 1 << _SHIFT
 
 
-def _draw_epipolar_line(img, line, colour) -> None:
-    a, b, c = line
-    h, w = img.shape[:2]
-    pts = []
-    if abs(b) > 1e-9:
-        pts = [(0.0, -c / b), (w - 1.0, -(c + a * (w - 1)) / b)]
-    elif abs(a) > 1e-9:
-        pts = [(-c / a, 0.0), (-(c + b * (h - 1)) / a, h - 1.0)]
-    if pts:
-        p0, p1 = (tuple(int(round(v * 4)) for v in p) for p in pts)
-        cv2.line(img, p0, p1, colour, 1, cv2.LINE_AA, shift=2)
+def _polyline(img, pts, colour, closed: bool = False, thickness: int = 1) -> None:
+    """Draw the finite points ``pts`` (N, 2) as one polyline (non-finite points are left out)."""
+    pts = np.asarray(pts, float).reshape(-1, 2)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    if len(pts) >= 2:
+        cv2.polylines(img, [np.round(pts * _SCALE).astype(np.int32)], closed, colour, thickness, cv2.LINE_AA,
+                      shift=_SHIFT)
 
 
-def draw_views(frames, cameras, box: Box | None = None, corners_per_view=None, watch=None, triplets=None,
-               label: str = "") -> np.ndarray:
-    """The views side by side (BGR) with overlays; every argument after ``cameras`` is optional.
+def _circle(img, p, radius_px: float, colour, thickness: int = 1) -> None:
+    if np.all(np.isfinite(p)):
+        cv2.circle(img, (int(round(p[0] * _SCALE)), int(round(p[1] * _SCALE))), int(round(radius_px * _SCALE)),
+                   colour, thickness, cv2.LINE_AA, shift=_SHIFT)
 
-    - watch (WatchResult): object region (blue) and square top face (cyan)
-    - corners_per_view: CSS corners (red circles)
-    - triplets: the first matched corner (yellow) and its epipolar lines in the other views
-    - box: the box reprojected (green)
+
+def draw_box(img, camera, box: Box, colour=GREEN, thickness: int = 1) -> None:
+    """Draw the box's 12 edges (:attr:`Box.EDGES`) projected into ``camera``'s view, in place.
+
+    Each edge is sampled (16 points), so the lens bends it as it bends the real edge.
     """
-    out = []
+    corners = box.corners()
+    for a, b in Box.EDGES:
+        _polyline(img, camera.project(np.linspace(corners[a], corners[b], 16)), colour, thickness=thickness)
+
+
+def draw_epipolar(img, cam_a, cam_b, pixel_a, colour=CYAN) -> None:
+    """Draw, in view b (``img``), the epipolar line of the distorted pixel ``pixel_a`` of view a, in place.
+
+    The line lives in ideal pixels; it is sampled there (from 10 % outside one image edge to
+    10 % outside the other, along the axis it crosses fastest) and drawn through b's distortion.
+    """
+    ideal = cam_a.undistort_points(np.asarray(pixel_a, float).reshape(1, 2))
+    if not np.all(np.isfinite(ideal)):
+        return
+    line = fundamental_matrix(cam_a, cam_b) @ np.array([ideal[0, 0], ideal[0, 1], 1.0])
+    w, h = cam_b.image_size
+    if abs(line[1]) > abs(line[0]):
+        xs = np.linspace(-0.1 * w, 1.1 * w, 60)
+        pts = np.column_stack([xs, -(line[0] * xs + line[2]) / line[1]])
+    else:
+        ys = np.linspace(-0.1 * h, 1.1 * h, 60)
+        pts = np.column_stack([-(line[1] * ys + line[2]) / line[0], ys])
+    _polyline(img, cam_b.distort_points(pts), colour)
+
+
+def draw_corners(img, corners, colour=RED, radius_px: float = 4.0) -> None:
+    """Circle every corner (N, 2), px, in place."""
+    for p in np.asarray(corners, float).reshape(-1, 2):
+        _circle(img, p, radius_px, colour)
+
+
+def draw_marks(img, pixels, colour=RED, radius_px: float = 4.0) -> None:
+    """Circle marked pixels (N, 2), px, in place (same look as the corners; for scripts' own marks)."""
+    draw_corners(img, pixels, colour, radius_px)
+
+
+def draw_view(image, cameras, index: int, watch=None, reconstruction=None, box: Optional[Box] = None,
+              erase_mask: Optional[np.ndarray] = None, label: str = "", *, corners_per_view=None, triplets=None,
+              pixels=None) -> np.ndarray:
+    """A copy of view ``index`` with the pipeline's findings drawn on it.
+
+    Parameters
+    ----------
+    image : ndarray, H x W x 3 uint8 (BGR) or H x W grey
+    cameras : sequence of Camera, the rig in order
+    index : int, which camera ``image`` comes from
+    watch : WatchResult, optional; its foreground regions (thin yellow) and top face (thick yellow)
+    reconstruction : Reconstruction, optional; gives ``corners_per_view`` and ``triplets``
+    box : Box, optional; reprojected (green)
+    erase_mask : uint8 H x W, optional; the region hidden from the watcher (magenta outline)
+    label : str; written at the bottom left, under the camera's name
+    corners_per_view : sequence of (N_v, 2), optional; the CSS corners (red)
+    triplets : (M, n_views) int, optional; the first match's corner is ringed (yellow) in its first
+        view and its epipolar line drawn (cyan) in this view when this is another one
+    pixels : (N, 2), optional; extra marks in this view (red)
+    """
+    img = np.ascontiguousarray(image).copy()
+    if img.ndim == 2:
+        img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+    cam = cameras[index]
+    if reconstruction is not None:
+        corners_per_view = reconstruction.corners_per_view if corners_per_view is None else corners_per_view
+        triplets = reconstruction.triplets if triplets is None else triplets
+    if erase_mask is not None:
+        contours, _ = cv2.findContours(erase_mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        cv2.drawContours(img, contours, -1, MAGENTA, 1, cv2.LINE_AA)
+    if watch is not None and watch.ready and index < len(watch.views):
+        view = watch.views[index]
+        for blob in view.blobs:
+            _polyline(img, blob, YELLOW, closed=True)
+        if view.top_face is not None:
+            _polyline(img, view.top_face, YELLOW, closed=True, thickness=2)
+    if corners_per_view is not None and index < len(corners_per_view):
+        draw_corners(img, corners_per_view[index])
+        matches = np.asarray(triplets if triplets is not None else [])
+        if len(matches) and matches.ndim == 2:
+            first = matches[0]
+            source = next((v for v in range(len(first)) if first[v] >= 0), None)
+            if source == index:
+                _circle(img, corners_per_view[index][first[index]], 6.0, YELLOW, 2)
+            elif source is not None:
+                draw_epipolar(img, cameras[source], cam, corners_per_view[source][first[source]])
+    if pixels is not None:
+        draw_marks(img, pixels)
+    if box is not None:
+        draw_box(img, cam, box)
+    name = getattr(cam, "name", None) or f"view {index + 1}"
+    cv2.putText(img, name, (8, img.shape[0] - 28), cv2.FONT_HERSHEY_SIMPLEX, 0.5, WHITE, 1, cv2.LINE_AA)
+    if label:
+        cv2.putText(img, label, (8, img.shape[0] - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.5, WHITE, 1, cv2.LINE_AA)
+    return img
+
+
+def draw_views(frames, cameras, box: Optional[Box] = None, corners_per_view=None, watch=None, triplets=None,
+               label: str = "", pixels=None) -> np.ndarray:
+    """The views side by side (BGR) with :func:`draw_view`'s overlays; every argument after ``cameras`` is optional.
+
+    ``pixels``: per view an (N, 2) array of extra marks, or None.
+    """
     cams = list(cameras)
-    for v, (frame, cam) in enumerate(zip(frames, cams)):
-        img = frame.copy() if frame.ndim == 3 else cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR)
-        if watch is not None and watch.ready:
-            vw = watch.views[v]
-            for blob in vw.blobs:
-                cv2.polylines(img, [np.round(blob).astype(np.int32)], True, (255, 120, 0), 1, cv2.LINE_AA)
-            if vw.top_face is not None:
-                cv2.polylines(img, [np.round(vw.top_face).astype(np.int32)], True, (255, 255, 0), 2, cv2.LINE_AA)
-        if corners_per_view is not None:
-            for p in corners_per_view[v]:
-                cv2.circle(img, (int(round(p[0] * 4)), int(round(p[1] * 4))), 12, (0, 0, 255), 1, cv2.LINE_AA, shift=2)
-        if box is not None:
-            _project_box_edges(img, cam, box, (60, 230, 60))
-        cv2.putText(img, f"{cam.name or f'view {v + 1}'} {label}", (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.55,
-                    (255, 255, 255), 1, cv2.LINE_AA)
-        out.append(img)
-    if triplets is not None and len(triplets) and corners_per_view is not None:
-        m = triplets[0]
-        src = next(v for v in range(len(cams)) if m[v] >= 0)
-        p = corners_per_view[src][m[src]]
-        cv2.circle(out[src], (int(round(p[0] * 4)), int(round(p[1] * 4))), 24, (0, 255, 255), 2, cv2.LINE_AA, shift=2)
-        ideal = cams[src].undistort_points(p.reshape(1, 2))[0]
-        for v in range(len(cams)):
-            if v == src:
-                continue
-            F = fundamental_matrix(cams[src], cams[v])
-            line = F @ np.append(ideal, 1.0)
-            line /= np.hypot(line[0], line[1])
-            # Lines live in ideal pixels; draw the distorted curve by sampling the ideal line.
-            w, h = cams[v].image_size
-            xs = np.linspace(0, w - 1, 80)
-            ys = -(line[2] + line[0] * xs) / line[1] if abs(line[1]) > 1e-9 else np.linspace(0, h - 1, 80)
-            curve = cams[v].distort_points(np.column_stack([xs, ys]))
-            cv2.polylines(out[v], [np.round(curve * 4).astype(np.int32)], False, _EPIPOLAR_COLOURS[0], 1, cv2.LINE_AA,
-                          shift=2)
-    return np.hstack(out)
+    return np.hstack([draw_view(frame, cams, v, watch, None, box, None, label, corners_per_view=corners_per_view,
+                                triplets=triplets, pixels=None if pixels is None else pixels[v])
+                      for v, frame in enumerate(frames)])
 
 
 def draw_reconstruction(frames, rig, reconstruction, watch=None) -> np.ndarray:
@@ -96,6 +162,14 @@ def draw_reconstruction(frames, rig, reconstruction, watch=None) -> np.ndarray:
     label = "box" if reconstruction.ok else f"no box: {reconstruction.reason[:60]}"
     return draw_views(frames, rig.cameras, reconstruction.box, reconstruction.corners_per_view, watch,
                       reconstruction.triplets, label)
+
+
+def encode_jpeg(image: np.ndarray, quality: int = 80) -> bytes:
+    """JPEG bytes of a BGR picture; RuntimeError if OpenCV cannot encode it."""
+    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise RuntimeError("JPEG encoding failed")
+    return buf.tobytes()
 
 
 def plot_reconstruction_3d(reconstruction, rig, path, truth: Box | None = None) -> Path:
@@ -111,7 +185,7 @@ def plot_reconstruction_3d(reconstruction, rig, path, truth: Box | None = None) 
 
     def box_lines(box, style, label):
         c = box.corners()
-        for k, (a, b) in enumerate(BOX_EDGES):
+        for k, (a, b) in enumerate(Box.EDGES):
             ax.plot(*zip(c[a], c[b]), style, lw=1.5, label=label if k == 0 else None)
 
     if truth is not None:

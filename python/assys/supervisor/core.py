@@ -6,6 +6,14 @@ machine of :mod:`.states`: MONITORING -> OBSTACLE (hold) -> RECONSTRUCT -> PLAN 
 RESUME, and FAULT on anything unexpected. Data flows one way (cameras -> perception ->
 avoidance -> robot); the supervisor is the only place that knows them all.
 
+Every field of the loop has one writer, the loop thread: hold and reset requests from other
+threads (the dashboard) go through a queue the loop drains (between the slices of its wait for
+the next set, and before and after every robot command); a hold request also commands the hold
+on the link at once, so the robot does not wait for the loop to notice. What each state does
+with a new picture set is a table (:attr:`Supervisor.ON_STATE`), next to the transition table
+of :mod:`.states`. Camera health verdicts come from :meth:`assys.cameras.CameraHealth.problem`,
+the regular program's geometry from :mod:`.regular_program`.
+
 Fail-safe rules (docs/supervisor.md): a stale, unsynchronised, frozen or disconnected camera,
 a lost robot link or a robot fault, a failed reconstruction, a plan that does not reach, a
 broken or changed configuration file and any exception in the loop end in FAULT: the robot is
@@ -16,6 +24,7 @@ a deliberate :meth:`Supervisor.request_reset` with the cause gone leaves FAULT.
 from __future__ import annotations
 
 import math
+import queue
 import threading
 import time
 import traceback
@@ -26,15 +35,14 @@ from typing import Callable, Optional
 import numpy as np
 
 from ..avoidance import AvoidanceConfig, Tool, plan_avoidance
-from ..avoidance.clearance import segment_box_distance
 from ..box import Box
-from ..config_tables import check_known_keys, dataclass_keys
+from ..config_tables import check_fields, check_known_keys, dataclass_keys
 from ..perception import ObstacleDetector, PerceptionConfig
 from ..perception.arm_mask import ArmEraser, box_meets_arm
+from ..perception.overlay import draw_view, encode_jpeg
 from ..robot.kinematics import ArmKinematics, UnreachableError
-from ..robot.link import EventKind, RobotLinkError
-from ..transforms import interpolate_pose
-from .overlays import draw_view, encode_jpeg
+from ..robot.link import EventKind, LinkLostError, RobotLinkError, RobotState
+from .regular_program import RegularProgram
 from .states import ALLOWED, EventLog, IllegalTransition, State
 from .timings import Timings
 
@@ -82,19 +90,10 @@ class SupervisorConfig:
     leg_check_step_mm: float = 10.0
 
     def __post_init__(self):
-        for name in ("frame_timeout_s", "startup_timeout_s", "avoid_speed_mm_s", "hold_timeout_s",
-                     "leg_check_step_mm"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value <= 0:
-                raise ValueError(f"{name} must be a number > 0, got {value!r}")
-        for name in ("uncertainty_factor", "erase_margin_px"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value < 0:
-                raise ValueError(f"{name} must be a number >= 0, got {value!r}")
-        for name in ("clear_frames", "reconstruct_attempts"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        check_fields(self, positive=("frame_timeout_s", "startup_timeout_s", "avoid_speed_mm_s", "hold_timeout_s",
+                                     "leg_check_step_mm"),
+                     non_negative=("uncertainty_factor", "erase_margin_px"),
+                     integers=("clear_frames", "reconstruct_attempts"))
         regions = []
         for region in self.ignore_px:
             if len(region) != 4 or not all(isinstance(v, (int, float)) for v in region) or region[2] <= 0 or region[3] <= 0:
@@ -114,6 +113,24 @@ class SupervisorConfig:
 
 def _finite_list(values) -> list:
     return [round(float(v), 3) for v in values]
+
+
+class _Request:
+    """A hold or reset asked for by another thread; the loop carries it out and answers."""
+
+    def __init__(self, kind: str, reason: str = ""):
+        self.kind, self.reason = kind, reason
+        self.done = threading.Event()
+        self.accepted = False
+
+    def answer(self, accepted: bool) -> None:
+        self.accepted = bool(accepted)
+        self.done.set()
+
+
+RESET_ANSWER_TIMEOUT_S = 10.0
+"""How long :meth:`Supervisor.request_reset` waits for the loop's answer (a reset may reconnect
+the robot link, which has its own timeout)."""
 
 
 class Supervisor:
@@ -142,23 +159,21 @@ class Supervisor:
         JSON-lines file of transitions and safety notes.
     config_problem : callable () -> str, optional
         Called every cycle; a non-empty answer (a broken or changed configuration) is a FAULT
-        and blocks resets while it persists (:class:`assys.run_config.ConfigWatcher`).
+        and blocks resets while it persists (:class:`assys.app.config.ConfigWatcher`).
     """
 
     def __init__(self, rig, cameras, link, regular_program, *, config: SupervisorConfig = SupervisorConfig(),
                  perception: PerceptionConfig = PerceptionConfig(), avoidance: AvoidanceConfig = AvoidanceConfig(),
                  tool: Tool = Tool(), kinematics: Optional[ArmKinematics] = None, log_path=None,
                  config_problem: Optional[Callable[[], str]] = None):
-        program = np.asarray(regular_program, dtype=float)
-        if program.ndim != 2 or program.shape[1] != 6 or len(program) < 1 or not np.all(np.isfinite(program)):
-            raise ValueError(f"regular_program must be finite poses of shape (K, 6), got {program.shape}")
+        self.program = RegularProgram(regular_program)
         self.rig = rig
         self.cameras_calibration = cameras
         self._cams = list(cameras.cameras) if hasattr(cameras, "cameras") else list(cameras)
         if len(self._cams) != len(rig.cameras):
             raise ValueError(f"{len(rig.cameras)} camera streams but {len(self._cams)} calibrated cameras")
         self.link = link
-        self.regular_program = program
+        self.regular_program = self.program.poses
         self.config = config
         self.perception = perception
         self.avoidance = avoidance
@@ -170,7 +185,8 @@ class Supervisor:
         self.timings = Timings()
         self._config_problem = config_problem
         self._lock = threading.RLock()
-        self._reset_lock = threading.Lock()
+        self._requests: queue.Queue = queue.Queue()
+        self._drain_lock = threading.Lock()  # serialises draining when no loop runs (before start, after stop)
         self._stop = threading.Event()
         self._thread: Optional[threading.Thread] = None
         self._state = State.STARTING
@@ -193,11 +209,10 @@ class Supervisor:
         self._pose = None
         self._pose_history: list = []
         self._joints = None
-        self._robot_connected = False
         self._robot_held = False
         self._clear_count = 0
         self._attempts = 0
-        self._goal_index = 1 % len(program)
+        self._goal_index = self.program.next_index(0)
         self._path_goal_index = None
         self._path_done = False
         self._still_at = None
@@ -240,9 +255,8 @@ class Supervisor:
         self._started_at = time.monotonic()
         self.rig.start()
         try:
-            if not getattr(self.link, "connected", False):
+            if not self.link.connected:
                 self.link.connect()
-            self._robot_connected = True
         except RobotLinkError as exc:
             self._fault(f"robot link: cannot connect: {exc}")
         self._thread = threading.Thread(target=self._run, name="assys-supervisor", daemon=True)
@@ -254,6 +268,7 @@ class Supervisor:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
+        self._answer_requests_after_stop()
         self._hold_robot("supervisor stopped")
         with self._lock:
             self._transition(State.STOPPED, "supervisor stopped")
@@ -265,49 +280,32 @@ class Supervisor:
         self.log.close()
 
     def request_hold(self, reason: str = "operator") -> None:
-        """Protective stop now: hold the robot and go to FAULT (leaving it needs a reset)."""
-        self._fault(f"hold requested: {reason}")
+        """Protective stop now: hold the robot and go to FAULT (leaving it needs a reset).
+
+        Callable from any thread. The hold is commanded on the link at once from the calling
+        thread (a failure there is left to the loop's own hold, which reports it); the FAULT is
+        entered by the loop when it drains the request, within one slice of its wait.
+        """
+        self._requests.put(_Request("hold", reason))
+        if self._loop_running():
+            try:
+                self.link.hold(timeout_s=self.config.hold_timeout_s)
+            except Exception:  # the loop holds again and reports a failed hold in the FAULT reason
+                pass
+        else:
+            self._drain_requests()
 
     def request_reset(self) -> bool:
-        """Deliberate reset out of FAULT; refused (False, reason in the snapshot) while the cause persists."""
-        with self._reset_lock:
-            with self._lock:
-                if self._state is not State.FAULT:
-                    self._reason = f"reset ignored: not in FAULT (state {self._state.value})"
-                    return False
-                fault = self._fault_reason
-            problems = []
-            if self._config_problem is not None:
-                problem = self._config_problem()
-                if problem:
-                    problems.append(f"config: {problem}")
-            if not getattr(self.link, "connected", False):
-                try:
-                    self.link.connect()
-                    self._robot_connected = True
-                except Exception as exc:
-                    problems.append(f"robot link: reconnect failed: {exc}")
-            camera_problem = self._camera_problem()
-            if camera_problem:
-                problems.append(camera_problem)
-            latest = self.rig.latest()
-            if not latest:
-                problems.append(f"cameras: {latest.reason}")
-            elif any(f.repeated for f in latest.frames):
-                problems.append("cameras: a camera repeats one picture (frozen)")
-            if problems:
-                message = "; ".join(problems)
-                with self._lock:
-                    self._reason = f"reset refused: {message} (fault: {fault})"
-                self.log.note("reset_refused", message, fault=fault)
-                return False
-            with self._lock:
-                self._clear_count = 0
-                self._attempts = 0
-                self._path_done = False
-                self._last_set = None
-                self._transition(State.RESUME, f"operator reset (fault was: {fault})")
-            return True
+        """Deliberate reset out of FAULT; refused (False, reason in the snapshot) while the cause persists.
+
+        Callable from any thread; the loop carries it out and the call waits for its answer
+        (at most :data:`RESET_ANSWER_TIMEOUT_S`, then False).
+        """
+        request = _Request("reset")
+        self._requests.put(request)
+        if not self._loop_running():
+            self._drain_requests()
+        return request.done.wait(RESET_ANSWER_TIMEOUT_S) and request.accepted
 
     def snapshot(self) -> dict:
         """The dashboard's view of the system (JSON-serialisable; see docs/supervisor.md)."""
@@ -322,7 +320,7 @@ class Supervisor:
                 "since_s": round(time.monotonic() - self._since, 3),
                 "events": self.log.recent(),
                 "timings_ms": self.timings.as_dict(),
-                "robot": {"connected": bool(getattr(self.link, "connected", self._robot_connected)),
+                "robot": {"connected": bool(self.link.connected),
                           "held": bool(self._robot_held),
                           "tcp_pose": None if pose is None else _finite_list(pose)},
                 "cameras": [],
@@ -338,17 +336,12 @@ class Supervisor:
                               "max_mm": _finite_list(self.perception.workspace_max_mm)},
                 "frame_seq": int(self._frame_seq),
             }
-        max_age = self.rig.max_age_s
         for camera, h in zip(self.rig.cameras, health):
             age = h.last_frame_age_s
-            frozen = (h.frozen_for_s or 0.0) > 0.0
-            ok = h.state == "streaming" and age is not None and age <= max_age and not frozen
-            reason = "" if ok else (f"frozen for {h.frozen_for_s * 1e3:.0f} ms" if frozen else
-                                    (h.last_error or f"state {h.state}" +
-                                     ("" if age is None else f", newest picture {age * 1e3:.0f} ms old")))
+            reason = h.problem(self.rig.max_age_s)
             snap["cameras"].append({"name": camera.name, "fps": round(float(h.fps or 0.0), 2),
                                     "age_ms": None if age is None else round(age * 1e3, 1),
-                                    "ok": bool(ok), "reason": reason})
+                                    "ok": not reason, "reason": reason})
         return snap
 
     def view_jpeg(self, index: int) -> Optional[bytes]:
@@ -362,7 +355,7 @@ class Supervisor:
             frames, watch, rec, box, masks = self._frames, self._watch, self._reconstruction, self._box, self._masks
             label = f"{self._state.value}: {self._reason}"[:80]
         if frames is None:
-            frame = self.rig.cameras[index].latest() if hasattr(self.rig.cameras[index], "latest") else None
+            frame = self.rig.cameras[index].latest()
             if frame is None:
                 return None
             image = frame.image
@@ -385,6 +378,70 @@ class Supervisor:
             return None
         return [draw_view(f, self._cams, i, watch, rec, box, None if masks is None else masks[i])
                 for i, f in enumerate(frames)]
+
+    # ------------------------------------------------------------------ requests from other threads
+    def _loop_running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive() and not self._stop.is_set()
+
+    def _drain_requests(self) -> None:
+        """Carry out the queued hold and reset requests (in the loop's thread, or with no loop)."""
+        with self._drain_lock:
+            while True:
+                try:
+                    request = self._requests.get_nowait()
+                except queue.Empty:
+                    return
+                if request.kind == "hold":
+                    self._fault(f"hold requested: {request.reason}")
+                    request.answer(True)
+                else:
+                    request.answer(self._reset())
+
+    def _answer_requests_after_stop(self) -> None:
+        while True:
+            try:
+                request = self._requests.get_nowait()
+            except queue.Empty:
+                return
+            request.answer(False)
+
+    def _reset(self) -> bool:
+        with self._lock:
+            if self._state is not State.FAULT:
+                self._reason = f"reset ignored: not in FAULT (state {self._state.value})"
+                return False
+            fault = self._fault_reason
+        problems = []
+        if self._config_problem is not None:
+            problem = self._config_problem()
+            if problem:
+                problems.append(f"config: {problem}")
+        if not self.link.connected:
+            try:
+                self.link.connect()
+            except Exception as exc:
+                problems.append(f"robot link: reconnect failed: {exc}")
+        camera_problem = self._camera_problem()
+        if camera_problem:
+            problems.append(camera_problem)
+        latest = self.rig.latest()
+        if not latest:
+            problems.append(f"cameras: {latest.reason}")
+        elif any(f.repeated for f in latest.frames):
+            problems.append("cameras: a camera repeats one picture (frozen)")
+        if problems:
+            message = "; ".join(problems)
+            with self._lock:
+                self._reason = f"reset refused: {message} (fault: {fault})"
+            self.log.note("reset_refused", message, fault=fault)
+            return False
+        with self._lock:
+            self._clear_count = 0
+            self._attempts = 0
+            self._path_done = False
+            self._last_set = None
+            self._transition(State.RESUME, f"operator reset (fault was: {fault})")
+        return True
 
     # ------------------------------------------------------------------ state machine plumbing
     def _transition(self, to: State, reason: str, **extra) -> None:
@@ -422,7 +479,7 @@ class Supervisor:
             pose = self.link.hold(timeout_s=self.config.hold_timeout_s)
         except Exception as exc:  # any failure of the hold must be visible
             message = f"{type(exc).__name__}: {exc}"
-            if "lost" in message.lower() or not getattr(self.link, "connected", True):
+            if isinstance(exc, LinkLostError) or not self.link.connected:
                 message += " (the controller holds the robot by itself when the PC link is lost)"
             self.log.note("hold_failed", message, why=why)
             with self._lock:
@@ -449,10 +506,9 @@ class Supervisor:
         while True:
             try:
                 event = self.link.events.get_nowait()
-            except Exception:
+            except queue.Empty:
                 return
             if event.kind is EventKind.FAULT:
-                self._robot_connected = bool(getattr(self.link, "connected", False))
                 self._fault(f"robot: {event.code} {event.message}".strip())
             elif event.kind is EventKind.PATH_DONE:
                 with self._lock:
@@ -467,9 +523,14 @@ class Supervisor:
             if problem:
                 self._fault(f"config: {problem}")
 
-    def _cycle(self) -> None:
+    def _take_inputs(self) -> None:
+        """What arrived from outside the loop: robot events, requests, a changed configuration."""
         self._drain_robot_events()
+        self._drain_requests()
         self._check_config()
+
+    def _cycle(self) -> None:
+        self._take_inputs()
         state = self.state
         if state in (State.FAULT, State.STOPPED):
             result = self.rig.wait(timeout_s=0.1, after=self._last_set)
@@ -493,8 +554,7 @@ class Supervisor:
                                    after=self._last_set)
             if result or self._stop.is_set():
                 break
-            self._drain_robot_events()
-            self._check_config()
+            self._take_inputs()
             problem = self._camera_problem() if watch_health else ""
             if problem:
                 self._fault(problem)
@@ -539,25 +599,18 @@ class Supervisor:
             self._pose = pose
             self._pose_history = (self._pose_history + [pose])[-5:]
 
-        handler = {State.STARTING: self._on_starting, State.MONITORING: self._on_monitoring,
-                   State.OBSTACLE: self._on_obstacle, State.RECONSTRUCT: self._on_reconstruct,
-                   State.PLAN: self._on_plan, State.AVOID: self._on_avoid,
-                   State.RESUME: self._on_resume}[self.state] if self.state in (
-            State.STARTING, State.MONITORING, State.OBSTACLE, State.RECONSTRUCT, State.PLAN, State.AVOID,
-            State.RESUME) else None
+        self._drain_requests()  # a hold that came during the watch is a FAULT before any decision
+        handler = self.ON_STATE.get(self.state)
         if handler is not None:
-            handler(watch, frames, segments, t_set)
+            handler(self, watch, frames, segments, t_set)
         self.timings.add("cycle", (time.perf_counter() - cycle_start) * 1e3)
 
     def _camera_problem(self) -> str:
-        for camera, health in zip(self.rig.cameras, self.rig.health()):
-            if health.state != "streaming":
-                return (f"camera {camera.name} is not streaming (state {health.state}"
-                        + (f", last error: {health.last_error}" if health.last_error else "") + ")")
-            if health.frozen_for_s and health.frozen_for_s > 0:
-                # byte-identical pictures: real sensors have noise, so the camera is frozen
-                return (f"camera {camera.name} repeats one picture (frozen camera) for "
-                        f"{health.frozen_for_s * 1e3:.0f} ms, {health.repeated_frames} repeats")
+        """The first camera that is not streaming or repeats one picture ("" when none)."""
+        for health in self.rig.health():
+            problem = health.problem()
+            if problem:
+                return problem
         return ""
 
     def _arm_segments(self, pose) -> list:
@@ -573,7 +626,7 @@ class Supervisor:
     def _start_standing(self) -> None:
         """The clean plate needs the arm standing: hold it if the controller runs something."""
         status = self.link.status()
-        if status.state.value in ("REGULAR", "PATH", "HOLDING"):
+        if status.state in (RobotState.REGULAR, RobotState.PATH, RobotState.HOLDING):
             problem = self._hold_robot("start-up: the clean plate is taken with the robot standing")
             if problem:
                 raise RobotLinkError(f"start-up hold failed: {problem}")
@@ -652,7 +705,7 @@ class Supervisor:
                 self._path_done = False
                 self._robot_held = False
                 if self._path_goal_index is not None:
-                    self._goal_index = (self._path_goal_index + 1) % len(self.regular_program)
+                    self._goal_index = self.program.next_index(self._path_goal_index)
                 self._clear_count = 0
                 self._transition(State.RESUME, "alternative path done: at the regular point")
 
@@ -662,8 +715,7 @@ class Supervisor:
             return
         if watch.present:
             self._clear_count = 0
-            blocked = self._blocked_leg(self._box)
-            if blocked is None:
+            if not self._blocked_leg(self._box):
                 self._resume_regular("the known obstacle does not block the regular program")
                 return
             with self._lock:
@@ -677,6 +729,12 @@ class Supervisor:
                 self._box = None
             self._resume_regular(f"cell clear for {self._clear_count} sets: regular program resumed")
 
+    ON_STATE = {State.STARTING: _on_starting, State.MONITORING: _on_monitoring, State.OBSTACLE: _on_obstacle,
+                State.RECONSTRUCT: _on_reconstruct, State.PLAN: _on_plan, State.AVOID: _on_avoid,
+                State.RESUME: _on_resume}
+    """What each state does with a new picture set: ``handler(self, watch, frames, segments, t_set)``.
+    FAULT and STOPPED have none (they decide nothing; only a reset or stop leaves them)."""
+
     # ------------------------------------------------------------------ actions
     def _hold_for_obstacle(self, reason: str, from_motion: bool = False) -> None:
         if from_motion:
@@ -689,6 +747,7 @@ class Supervisor:
             self._fault(f"hold failed while an obstacle is in view: {problem}")
 
     def _resume_regular(self, reason: str) -> None:
+        self._drain_requests()  # no resume after a hold request
         with self._lock:
             if self._state in (State.FAULT, State.STOPPED):
                 return
@@ -700,8 +759,7 @@ class Supervisor:
             self._plan = None
             self._commands = np.zeros((0, 6))
             self._transition(State.MONITORING, reason)
-        if self.state is State.FAULT:  # an operator hold raced the resume: hold again
-            self._hold_robot("hold after a resume that raced a fault")
+        self._drain_requests()  # a hold request that came during the resume holds the robot again
 
     def _plan_and_send(self) -> None:
         box = self._box
@@ -710,8 +768,7 @@ class Supervisor:
             return
         pose = np.asarray(self.link.read_pose(), float)
         goal = self.regular_program[self._goal_index]
-        uncertainty = box.uncertainty_mm if math.isfinite(box.uncertainty_mm) else 5.0
-        clearance = self.avoidance.clearance_mm + self.config.uncertainty_factor * uncertainty
+        clearance = self._clearance_mm(box)
         config = replace(self.avoidance, clearance_mm=clearance)
         t0 = time.perf_counter()
         plan = plan_avoidance(pose, goal, [box], tool=self.tool, config=config)
@@ -722,6 +779,7 @@ class Supervisor:
             self._fault(f"plan does not reach regular point {self._goal_index + 1}: {plan.reason}")
             return
         commands = plan.commands[1:] if len(plan.commands) > 1 else plan.commands
+        self._drain_requests()
         with self._lock:
             if self._state is not State.PLAN:
                 return  # an operator hold arrived while planning
@@ -741,49 +799,23 @@ class Supervisor:
             self._transition(State.AVOID, f"{len(commands)} commands to regular point {self._goal_index + 1} "
                              f"at {self.config.avoid_speed_mm_s:.0f} mm/s, clearance {clearance:.0f} mm, "
                              f"planned minimum {plan.min_clearance_mm:.0f} mm")
-        if self.state is State.FAULT:
-            self._hold_robot("hold after a path that raced a fault")
+        self._drain_requests()  # a hold request that came while sending holds the robot again
 
     # ------------------------------------------------------------------ geometry helpers
+    def _clearance_mm(self, box: Box) -> float:
+        """The base clearance plus the box's uncertainty margin, mm (5 mm assumed when the fit gave none)."""
+        uncertainty = box.uncertainty_mm if math.isfinite(box.uncertainty_mm) else 5.0
+        return self.avoidance.clearance_mm + self.config.uncertainty_factor * uncertainty
+
     def _heading_index(self) -> int:
         """Index of the regular point the robot was heading for (from its recent poses)."""
-        program = self.regular_program
-        count = len(program)
-        if count == 1:
-            return 0
-        history = self._pose_history
-        p = history[-1][:3]
-        direction = history[-1][:3] - history[0][:3] if len(history) > 1 else np.zeros(3)
-        best, best_key = 1 % count, None
-        for i in range(count):
-            a, b = program[i, :3], program[(i + 1) % count, :3]
-            d = b - a
-            t = np.clip(np.dot(p - a, d) / max(np.dot(d, d), 1e-9), 0.0, 1.0)
-            distance = float(np.linalg.norm(p - (a + t * d)))
-            along = float(np.dot(direction, d) / max(np.linalg.norm(d), 1e-9))
-            key = (round(distance, 0), -along)
-            if best_key is None or key < best_key:
-                best, best_key = (i + 1) % count, key
-        return best
+        return self.program.heading_index(self._pose_history)
 
-    def _blocked_leg(self, box: Box):
-        """The first regular leg (from the current pose onwards) whose swept tool comes closer to
-        ``box`` than the clearance, as an index of its end point; None when all are clear."""
-        uncertainty = box.uncertainty_mm if math.isfinite(box.uncertainty_mm) else 5.0
-        limit = self.tool.radius_mm + self.avoidance.clearance_mm + self.config.uncertainty_factor * uncertainty
-        program = self.regular_program
-        start = self._pose if self._pose is not None else program[self._goal_index - 1]
-        legs = [(start, program[self._goal_index])]
-        for k in range(len(program)):
-            i = (self._goal_index + k) % len(program)
-            legs.append((program[i], program[(i + 1) % len(program)]))
-        for a, b in legs:
-            steps = max(2, int(np.ceil(np.linalg.norm(b[:3] - a[:3]) / self.config.leg_check_step_mm)) + 1)
-            for f in np.linspace(0.0, 1.0, steps):
-                axis = self.tool.axis_world(interpolate_pose(a, b, f))
-                if segment_box_distance(axis[0], axis[1], box) < limit:
-                    return self._goal_index
-        return None
+    def _blocked_leg(self, box: Box) -> bool:
+        """Whether the tool swept along the regular program from the current pose comes closer to
+        ``box`` than the clearance (tool radius + :meth:`_clearance_mm`)."""
+        return self.program.blocked(self._goal_index, self._pose, box, self.tool,
+                                    self.tool.radius_mm + self._clearance_mm(box), self.config.leg_check_step_mm)
 
     def _moving(self, watch, segments) -> bool:
         """Motion in a view where the arm does not overlap the known box (else the arm passing

@@ -1,6 +1,6 @@
 """Camera acquisition benchmark: three 640x480 motion-JPEG streams at 20 fps over loopback HTTP.
 
-The three virtual AXIS cameras run in a separate process (``python -m assys.cameras.cli
+The three virtual AXIS cameras run in a separate process (``python -m assys.sim.cli
 virtual-cameras``, synthetic textured scene, digest authentication as on a real AXIS), so the
 CPU figure of this process is the client's alone: three reader threads (HTTP, multipart framing,
 JPEG decoding) plus the SyncedRig consumer.
@@ -36,7 +36,7 @@ import numpy as np
 
 from assys.cameras import SnapshotCamera, SyncedRig
 from assys.cameras.auth import authorization_for, parse_challenges
-from assys.cameras.synthetic import MovingSquare
+from assys.sim.synthetic_frames import MovingSquare
 
 USER, PASSWORD = "root", "bench"
 
@@ -75,7 +75,7 @@ def get_json(url: str) -> dict:
 
 def start_servers(duration_s: float):
     process = subprocess.Popen(
-        [sys.executable, "-m", "assys.cameras.cli", "virtual-cameras", "--port", "0", "--source",
+        [sys.executable, "-m", "assys.sim.cli", "virtual-cameras", "--port", "0", "--source",
          "synthetic", "--fps", "20", "--auth", "digest", "--username", USER, "--password",
          PASSWORD, "--duration", str(duration_s)],
         stdout=subprocess.PIPE, text=True)

@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "python"))
 
 from assys.robot.link import RobotState  # noqa: E402
 from assys.supervisor import State  # noqa: E402
-from assys.supervisor.scenario import BoxScript, DemoCell  # noqa: E402
+from assys.sim.scenario import BoxScript, DemoCell  # noqa: E402
 from assys.supervisor.timings import TABLE_ROWS  # noqa: E402
 
 
@@ -44,7 +44,7 @@ def wait_for(predicate, timeout_s=10.0, step_s=0.005) -> bool:
 
 
 def scenarios(runs: int) -> dict:
-    from assys.demo import run_scenario
+    from assys.app.demo import run_scenario
 
     merged: dict = {}
     verdicts = []
@@ -76,7 +76,8 @@ def _jpeg_source(images):
 
 
 def keep_up(seconds: float) -> dict:
-    from assys.cameras import MjpegCamera, SyncedRig, VirtualAxisCamera
+    from assys.cameras import MjpegCamera, SyncedRig
+    from assys.sim.virtual_cameras import VirtualAxisCamera
     from assys.sim import RenderOptions, Renderer
     from assys.sim.scene import CellScene
 
@@ -121,7 +122,7 @@ def keep_up(seconds: float) -> dict:
 
 
 def faults(repeats: int) -> dict:
-    from assys.cameras import VirtualAxisCamera
+    from assys.sim.virtual_cameras import VirtualAxisCamera
 
     cell = DemoCell(fps=10.0, script=BoxScript(enter_when_y_mm=1e9)).start()
     supervisor = cell.make_supervisor()

@@ -102,7 +102,7 @@ def test_camera_that_sees_no_reference_is_not_verified(scene, tmp_path):
 
 
 def test_live_views_over_http(scene, tmp_path):
-    from assys.cameras import VirtualAxisCamera
+    from assys.sim.virtual_cameras import VirtualAxisCamera
 
     rig, moved, pictures = scene
     servers = [VirtualAxisCamera(lambda t, img=img: img, fps=10, overlay=False, quality=95, name=name).start()

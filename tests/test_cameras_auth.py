@@ -6,10 +6,11 @@ import time
 
 import pytest
 
-from assys.cameras import MjpegCamera, SnapshotCamera, VirtualAxisCamera
+from assys.cameras import MjpegCamera, SnapshotCamera
 from assys.cameras.auth import (AuthError, HttpAuthenticator, authorization_for, digest_response,
                                 parse_auth_params, parse_challenges)
-from assys.cameras.synthetic import MovingSquare
+from assys.sim.synthetic_frames import MovingSquare
+from assys.sim.virtual_cameras import VirtualAxisCamera
 
 
 def test_rfc2617_digest_example():

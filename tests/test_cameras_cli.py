@@ -8,9 +8,10 @@ import time
 
 import pytest
 
-from assys.cameras import MjpegCamera, VirtualAxisCamera
-from assys.cameras.synthetic import MovingSquare
+from assys.cameras import MjpegCamera
 from assys.cli import main
+from assys.sim.synthetic_frames import MovingSquare
+from assys.sim.virtual_cameras import VirtualAxisCamera
 
 
 def test_virtual_cameras_process_serves_three_streams_with_digest():
@@ -75,7 +76,7 @@ def test_bad_arguments_give_an_error_not_a_traceback(capsys):
 
 
 def test_sim_sources_render_the_simulated_cell_with_the_obstacle_dragged_in():
-    from assys.cameras.cli import sim_sources
+    from assys.sim.cli import sim_sources
     from assys.sim import SimulatedCell, default_scene
 
     cycle = 20.0

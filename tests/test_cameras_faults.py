@@ -12,8 +12,9 @@ import time
 
 import pytest
 
-from assys.cameras import SyncedRig, VirtualAxisCamera
-from assys.cameras.synthetic import MovingSquare
+from assys.cameras import SyncedRig
+from assys.sim.synthetic_frames import MovingSquare
+from assys.sim.virtual_cameras import VirtualAxisCamera
 from conftest import wait_for as conftest_wait_for
 
 MAX_AGE_S = 0.2

@@ -8,9 +8,10 @@ import time
 
 import pytest
 
-from assys.cameras import MjpegCamera, SyncedRig, VirtualAxisCamera
-from assys.cameras.recording import Recording, RecordingError, RigRecorder, serve_recording
-from assys.cameras.synthetic import MovingSquare
+from assys.cameras import MjpegCamera, SyncedRig
+from assys.cameras.recording import Recording, RecordingError, RigRecorder
+from assys.sim.synthetic_frames import MovingSquare
+from assys.sim.virtual_cameras import VirtualAxisCamera, serve_recording
 
 
 @pytest.fixture

@@ -11,9 +11,10 @@ import time
 import numpy as np
 import pytest
 
-from assys.cameras import MjpegCamera, VirtualAxisCamera
+from assys.cameras import MjpegCamera
 from assys.cameras.auth import HttpAuthenticator, authorization_for, parse_challenges
-from assys.cameras.synthetic import MovingSquare
+from assys.sim.synthetic_frames import MovingSquare
+from assys.sim.virtual_cameras import VirtualAxisCamera
 from conftest import wait_for as conftest_wait_for
 
 
@@ -38,7 +39,7 @@ class FlakySource:
 @pytest.mark.parametrize("failure", ["empty", "raises"])
 def test_a_failing_frame_source_is_counted_logged_and_serving_goes_on(failure, caplog):
     source = FlakySource(failure)
-    with caplog.at_level(logging.WARNING, logger="assys.cameras.virtual_axis"):
+    with caplog.at_level(logging.WARNING, logger="assys.sim.virtual_cameras"):
         with VirtualAxisCamera(source, fps=20, name="flaky") as server:
             with MjpegCamera(server.url(), timeout_s=2.0) as camera:
                 assert camera.wait_for_frame(timeout_s=3.0) is not None
@@ -67,7 +68,7 @@ def test_a_dead_capture_thread_ends_the_streams_and_answers_503(caplog):
             def broken_clock(t):
                 raise RuntimeError("clock gone")
 
-            with caplog.at_level(logging.ERROR, logger="assys.cameras.virtual_axis"):
+            with caplog.at_level(logging.ERROR, logger="assys.sim.virtual_cameras"):
                 server._tick_at = broken_clock  # the loop itself fails, outside any capture
                 assert wait_until(lambda: "HTTP 503" in camera.health().last_error)
             assert camera.health().reconnects >= 1

@@ -20,8 +20,9 @@ import cv2
 import numpy as np
 import pytest
 
-from assys.cameras import MjpegCamera, SyncedRig, VirtualAxisCamera
-from assys.cameras.synthetic import MovingSquare
+from assys.cameras import MjpegCamera, SyncedRig
+from assys.sim.synthetic_frames import MovingSquare
+from assys.sim.virtual_cameras import VirtualAxisCamera
 
 MAX_AGE_S = 0.2
 TOLERANCE_S = 0.025

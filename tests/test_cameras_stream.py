@@ -10,8 +10,9 @@ import cv2
 import numpy as np
 import pytest
 
-from assys.cameras import CameraError, Frame, MjpegCamera, SnapshotCamera, VirtualAxisCamera
-from assys.cameras.synthetic import MovingSquare
+from assys.cameras import CameraError, Frame, MjpegCamera, SnapshotCamera
+from assys.sim.synthetic_frames import MovingSquare
+from assys.sim.virtual_cameras import VirtualAxisCamera
 
 
 def square_centroid(image):

@@ -7,7 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from assys.cli import main
-from assys.supervisor.scenario import BoxScript, DemoCell
+from assys.sim.scenario import BoxScript, DemoCell
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "docs" / "cell.example.toml"
 

@@ -16,11 +16,11 @@ from pathlib import Path
 
 import pytest
 
-from assys.cameras import VirtualAxisCamera
+from assys.app.config import ConfigWatcher, load_cell_config
 from assys.robot.link import RobotState
-from assys.run_config import ConfigWatcher, load_cell_config
+from assys.sim.scenario import BoxScript, DemoCell
+from assys.sim.virtual_cameras import VirtualAxisCamera
 from assys.supervisor import State
-from assys.supervisor.scenario import BoxScript, DemoCell
 from conftest import wait_for as conftest_wait_for
 
 FPS = 10.0

@@ -13,7 +13,7 @@ import time
 from assys.cameras import MjpegCamera, SyncedRig
 from assys.cameras.recording import RigRecorder
 from assys.cli import main
-from assys.supervisor.scenario import BoxScript, DemoCell
+from assys.sim.scenario import BoxScript, DemoCell
 
 
 def test_replay_of_a_recorded_session_finds_the_box(tmp_path, capsys):

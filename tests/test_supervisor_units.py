@@ -12,12 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from assys.app.config import ConfigError, ConfigWatcher, load_cell_config
 from assys.avoidance.clearance import matrix_from_quat, quat_from_pose, quat_slerp
 from assys.box import Box
 from assys.perception.arm_mask import ArmEraser, box_meets_arm, capsule_mask
 from assys.robot import ArmKinematics
-from assys.robot.motion import MotionEngine, Target
-from assys.run_config import ConfigError, ConfigWatcher, load_cell_config
+from assys.sim.motion import MotionEngine, Target
 from assys.supervisor import ALLOWED, EventLog, State, SupervisorConfig, Timings
 from assys.supervisor.regular_program import RegularProgram
 
@@ -90,7 +90,7 @@ def test_example_cell_file_is_valid(cell_file):
 
 @pytest.mark.parametrize("old, new, message", [
     ("port = 6000", 'port = "abc"', "[robot] port: must be an integer"),
-    ("port = 6000", "port = 70000", "[robot] port: must be 1..65535"),
+    ("port = 6000", "port = 70000", "[robot] port: must be an integer in 1..65535, got 70000"),
     ('protocol = "assys"', 'protocol = "modbus"', "[robot] protocol: must be one of"),
     ("[tool]", "[tool]\ncolour = 1", "[tool] unknown key(s): colour"),
     ('calibration = "rig.yaml"', 'calibration = "nope.yaml"', "[cameras] calibration: file"),

@@ -24,7 +24,7 @@ def wait_until(predicate, timeout_s, poll_s=0.01):
 
 def test_dashboard_on_the_demo_cell(tmp_path):
     from assys.robot.link import RobotState
-    from assys.supervisor.scenario import DemoCell
+    from assys.sim.scenario import DemoCell
 
     try:
         browser = Chromium(1400, 1100)

@@ -260,7 +260,7 @@ def main(argv=None) -> int:
 
 
 def _demo_screenshot(args) -> int:
-    from assys.supervisor.scenario import DemoCell
+    from assys.sim.scenario import DemoCell
     from assys.web import DashboardServer
 
     with DemoCell() as cell:

@@ -12,8 +12,9 @@ import sys
 
 # Modules that add subcommands, in the order they appear in --help.
 COMMAND_MODULES = [
-    "assys.demo",
-    "assys.supervisor.cli",
+    "assys.app.demo",
+    "assys.app.run",
+    "assys.app.replay",
     "assys.perception.cli",
     "assys.calibration.cli",
     "assys.cameras.cli",

@@ -1,4 +1,4 @@
-"""Record synchronised picture sets to a folder and play them back as live cameras.
+"""Record synchronised picture sets to a folder and read them back.
 
 Owns the on-disk session format and both directions:
 
@@ -7,8 +7,8 @@ Owns the on-disk session format and both directions:
   row per picture in ``<folder>/index.csv`` (set, camera, file, client timestamp, server timestamp,
   server picture number, client seq), plus ``<folder>/session.json`` (cameras, tolerances, counts).
 - :class:`Recording` loads a folder (checking it) and gives one frame source per camera, which a
-  :class:`~assys.cameras.VirtualAxisCamera` serves; so a replay reaches the pipeline through the
-  same HTTP path as a live session (:func:`serve_recording`).
+  virtual camera serves (:func:`assys.sim.virtual_cameras.serve_recording`); so a replay reaches
+  the pipeline through the same HTTP path as a live session.
 """
 
 from __future__ import annotations
@@ -22,14 +22,13 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 from statistics import median
-from typing import Dict, List, Optional, Sequence, Union
+from typing import Dict, List, Optional, Union
 
 import cv2
 
 from .synced_rig import SyncedRig, SyncResult
-from .virtual_axis import VirtualAxisCamera
 
-__all__ = ["RecordingError", "RecordingSummary", "RigRecorder", "Recording", "serve_recording"]
+__all__ = ["RecordingError", "RecordingSummary", "RigRecorder", "Recording"]
 
 INDEX_COLUMNS = ["set", "camera", "file", "timestamp", "server_timestamp", "server_seq", "seq"]
 
@@ -207,7 +206,7 @@ class Recording:
         return data
 
     def source(self, camera: str, loop: bool = True, tick_s: Optional[float] = None):
-        """Frame source for a :class:`VirtualAxisCamera`: ``(t) -> JPEG bytes or None``.
+        """Frame source for a virtual camera: ``(t) -> JPEG bytes or None``.
 
         All sources of one recording share a time origin (the first call of any of them), so the
         cameras of a replay stay as synchronised as they were recorded. Set ``k`` is served at
@@ -243,32 +242,3 @@ class Recording:
             return self.jpeg(index, camera)
 
         return frame
-
-
-def serve_recording(folder: Union[str, Path], *, host: str = "127.0.0.1",
-                    ports: Optional[Sequence[int]] = None, loop: bool = True,
-                    **camera_options) -> List[VirtualAxisCamera]:
-    """Start one :class:`VirtualAxisCamera` per recorded camera, replaying the recorded timing.
-
-    The cameras capture on a grid four times finer than the recorded period (at most 120 fps),
-    so each set goes out within a quarter period of its recorded time, and every camera serves
-    it at the same tick. Ask for their streams without ``fps=`` (a lower requested rate would
-    thin the grid, not the sets). Returns the started cameras (stop them when done). ``ports``
-    defaults to ephemeral ports.
-    """
-    recording = Recording(folder)
-    ports = list(ports) if ports is not None else [0] * len(recording.cameras)
-    if len(ports) != len(recording.cameras):
-        raise ValueError(f"{len(recording.cameras)} cameras recorded but {len(ports)} ports given")
-    fps = min(120.0, 4.0 / recording.period_s)
-    cameras = []
-    try:
-        for name, port in zip(recording.cameras, ports):
-            cameras.append(VirtualAxisCamera(recording.source(name, loop, tick_s=1.0 / fps),
-                                             fps=fps, host=host,
-                                             port=port, name=name, **camera_options).start())
-    except BaseException:
-        for camera in cameras:
-            camera.stop()
-        raise
-    return cameras

@@ -1,6 +1,6 @@
 """The simulated cell of ``assys demo``: a fixture that speaks the real interfaces.
 
-Owns :class:`DemoCell` and :class:`BoxScript`. Three :class:`~assys.cameras.VirtualAxisCamera`
+Owns :class:`DemoCell` and :class:`BoxScript`. Three :class:`~assys.sim.virtual_cameras.VirtualAxisCamera`
 serve the rendered cell over HTTP motion JPEG on loopback, a
 :class:`~assys.sim.virtual_controller.VirtualController` serves ASSYS/1 over TCP; the supervisor built by
 :meth:`DemoCell.make_supervisor` reaches them only through those sockets. The renderer draws
@@ -25,8 +25,12 @@ from ..avoidance import Tool
 from ..avoidance.clearance import segment_box_distance
 from ..box import Box
 from ..robot import AssysLink
-from ..sim.virtual_controller import VirtualController
 from ..robot.link import RobotState
+from .cell import default_rig
+from .renderer import Renderer, RenderOptions
+from .scene import CellScene
+from .virtual_cameras import VirtualAxisCamera
+from .virtual_controller import VirtualController
 
 __all__ = ["BoxScript", "DemoCell", "DEMO_BOX"]
 
@@ -101,8 +105,6 @@ class DemoCell:
 
     def __init__(self, fps: float = 10.0, regular_speed_mm_s: float = 250.0, tool: Tool = Tool(150.0, 25.0),
                  seed: int = 0, script: Optional[BoxScript] = None, jpeg_quality: int = 85):
-        from ..sim import default_rig
-
         self.fps = float(fps)
         self.tool = tool
         self.seed = seed
@@ -122,9 +124,6 @@ class DemoCell:
 
     # -- set-up ---------------------------------------------------------------------------
     def _source(self, index: int):
-        from ..sim import RenderOptions, Renderer
-        from ..sim.scene import CellScene
-
         renderer = []  # built in the camera's thread on its first picture
         controller, script = self.controller, self.script
 
@@ -137,8 +136,6 @@ class DemoCell:
         return frame
 
     def start(self) -> "DemoCell":
-        from ..cameras import VirtualAxisCamera
-
         self.controller.start()
         for i, cam in enumerate(self.calibration.cameras):
             self.cameras.append(VirtualAxisCamera(self._source(i), fps=self.fps, name=cam.name,
@@ -171,7 +168,7 @@ class DemoCell:
         from ..avoidance import AvoidanceConfig
         from ..cameras import MjpegCamera, SyncedRig
         from ..perception import PerceptionConfig
-        from .core import Supervisor, SupervisorConfig
+        from ..supervisor import Supervisor, SupervisorConfig
 
         period = 1.0 / self.fps
         options = dict(timeout_s=1.0, backoff_initial_s=0.05, backoff_max_s=0.5)

@@ -1,6 +1,7 @@
 """Virtual AXIS network cameras: HTTP servers on loopback that speak the VAPIX endpoints.
 
-Owns :class:`VirtualAxisCamera`. It serves pictures from a pluggable frame source through
+Owns :class:`VirtualAxisCamera` and :func:`serve_recording` (a recorded session served as live
+cameras). A virtual camera serves pictures from a pluggable frame source through
 
 - ``GET /axis-cgi/mjpg/video.cgi?resolution=WxH&fps=N&compression=C`` (motion JPEG,
   ``multipart/x-mixed-replace; boundary=myboundary``, one part per picture), and
@@ -34,9 +35,9 @@ from urllib.parse import parse_qs, urlsplit
 import cv2
 import numpy as np
 
-from .auth import HttpAuthenticator
+from ..cameras.auth import HttpAuthenticator
 
-__all__ = ["VirtualAxisCamera", "FAULT_KINDS", "as_frame_source"]
+__all__ = ["VirtualAxisCamera", "FAULT_KINDS", "as_frame_source", "serve_recording"]
 
 _log = logging.getLogger(__name__)
 
@@ -701,3 +702,34 @@ class _Handler(BaseHTTPRequestHandler):
                 camera._subscribers -= 1
                 camera._stream_sockets.discard(sock)
             self.close_connection = True
+
+
+def serve_recording(folder, *, host: str = "127.0.0.1", ports=None, loop: bool = True,
+                    **camera_options) -> list:
+    """Start one :class:`VirtualAxisCamera` per recorded camera, replaying the recorded timing.
+
+    The frames come from :class:`assys.cameras.recording.Recording`, so a replay reaches the
+    pipeline through the same HTTP path as a live session. The cameras capture on a grid four
+    times finer than the recorded period (at most 120 fps), so each set goes out within a quarter
+    period of its recorded time, and every camera serves it at the same tick. Ask for their
+    streams without ``fps=`` (a lower requested rate would thin the grid, not the sets). Returns
+    the started cameras (stop them when done). ``ports`` defaults to ephemeral ports.
+    """
+    from ..cameras.recording import Recording
+
+    recording = Recording(folder)
+    ports = list(ports) if ports is not None else [0] * len(recording.cameras)
+    if len(ports) != len(recording.cameras):
+        raise ValueError(f"{len(recording.cameras)} cameras recorded but {len(ports)} ports given")
+    fps = min(120.0, 4.0 / recording.period_s)
+    cameras = []
+    try:
+        for name, port in zip(recording.cameras, ports):
+            cameras.append(VirtualAxisCamera(recording.source(name, loop, tick_s=1.0 / fps),
+                                             fps=fps, host=host,
+                                             port=port, name=name, **camera_options).start())
+    except BaseException:
+        for camera in cameras:
+            camera.stop()
+        raise
+    return cameras

@@ -1,14 +1,13 @@
 """``assys demo``: the whole system on the embedded simulated cell, no hardware needed.
 
-Owns the demo command: it starts the simulated cell of :mod:`assys.supervisor.scenario`
+Owns the demo command: it starts the simulated cell of :mod:`assys.sim.scenario`
 (three virtual AXIS cameras over HTTP motion JPEG, the virtual controller over TCP, the foam box
 dragged in, left standing and removed), runs the real :class:`~assys.supervisor.Supervisor`
 against it, prints a live status line, and ends with the measured Table 1 / Table 2 beside the
 chapter's figures, a verdict (collisions, clearance, box error, resume) and pictures: the three
 views with overlays and the Fig. 10-like 3D plot of the alternative path. ``--summary FILE``
-writes the verdict as JSON; ``--web`` serves the dashboard on loopback.
-
-:func:`draw_views` (the views side by side with a box and marked pixels) is kept for scripts.
+writes the verdict as JSON; ``--web`` serves the dashboard on loopback. Pictures are drawn by
+:mod:`assys.perception.overlay` (``draw_views`` there puts views side by side with a box and marks).
 """
 
 from __future__ import annotations
@@ -22,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["register", "run", "run_scenario", "draw_views", "format_report"]
+__all__ = ["register", "run", "run_scenario", "format_report"]
 
 
 def register(subparsers) -> None:
@@ -40,26 +39,6 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def draw_views(views, cameras, box, pixels=None) -> np.ndarray:
-    """The views side by side with the box's edges projected (green) and marked pixels (red)."""
-    import cv2
-
-    from .supervisor.overlays import draw_box
-
-    out = []
-    for v, (img, cam) in enumerate(zip(views, cameras)):
-        img = img.copy()
-        if box is not None:
-            draw_box(img, cam, box)
-        if pixels is not None:
-            for p in pixels[v]:
-                if np.all(np.isfinite(p)):
-                    cv2.circle(img, (int(round(p[0] * 4)), int(round(p[1] * 4))), 16, (40, 40, 255), 1, cv2.LINE_AA, shift=2)
-        cv2.putText(img, cam.name or f"view {v + 1}", (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
-        out.append(img)
-    return np.hstack(out)
-
-
 def _status_line(snap: dict, elapsed: float) -> str:
     t = snap["timings_ms"]
     fps = "/".join(f"{c['fps']:.0f}" for c in snap["cameras"])
@@ -71,7 +50,7 @@ def _status_line(snap: dict, elapsed: float) -> str:
 
 def format_report(summary: dict) -> str:
     """The chapter's Table 1 / Table 2 beside ours, and the verdict, as text."""
-    from .supervisor.timings import TABLE_ROWS
+    from ..supervisor.timings import TABLE_ROWS
 
     lines = ["", f"{'table':<11} {'step':<58} {'chapter ms':>10} {'assys median':>13} {'max':>9}"]
     timings = summary["timings_ms"]
@@ -96,7 +75,7 @@ def format_report(summary: dict) -> str:
 def run_scenario(duration_s: float = 60.0, fps: float = 10.0, seed: int = 0, out: Path | None = None,
                  web: bool = False, web_port: int = 0, status=None, log_path=None) -> dict:
     """Run the demo scenario once; returns the summary dict (see ``--summary``)."""
-    from .supervisor.scenario import DemoCell
+    from ..sim.scenario import DemoCell
 
     cell = DemoCell(fps=fps, seed=seed).start()
     supervisor = cell.make_supervisor(log_path=log_path)
@@ -109,7 +88,7 @@ def run_scenario(duration_s: float = 60.0, fps: float = 10.0, seed: int = 0, out
     try:
         supervisor.start()
         if web:
-            from .web import DashboardServer  # imported only when asked for
+            from ..web import DashboardServer  # imported only when asked for
 
             server = DashboardServer(supervisor, host="127.0.0.1", port=web_port)
             print(f"dashboard: {server.start()}", flush=True)
@@ -173,7 +152,7 @@ def run_scenario(duration_s: float = 60.0, fps: float = 10.0, seed: int = 0, out
             summary["views_picture"] = str(path)
         if first_plan is not None:
             try:
-                from .avoidance.plot import plot_plan
+                from ..avoidance.plot import plot_plan
 
                 summary["plan_picture"] = str(plot_plan(first_plan, out / "fig10.png",
                                                         title="assys demo: alternative path around the box"))

@@ -1,29 +1,29 @@
 """The cell configuration file of ``assys run``: TOML, validated with messages naming the key.
 
 Owns :class:`CellConfig` (cameras, calibration, robot protocol and address, regular program,
-tool, workspace bounds, supervisor / perception / avoidance parameters), :func:`load_cell_config`,
-:func:`build_supervisor` (the real devices wired into a :class:`~assys.supervisor.Supervisor`)
+tool, workspace bounds, supervisor / perception / avoidance parameters), :func:`load_cell_config`
 and :class:`ConfigWatcher`, which the running supervisor asks every cycle whether the file on
 disk is still the one it runs with. The format is documented in docs/supervisor.md and
 ``docs/cell.example.toml``. Relative file names are relative to the TOML file's folder.
+:func:`assys.app.run.build_supervisor` wires the devices it describes into the supervisor.
 """
 
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Optional
 
-from .config_tables import check_known_keys
+from ..config_tables import (check_finite, check_integer, check_known_keys, check_non_negative, check_positive,
+                             is_finite_number)
 
 try:  # Python 3.11+
     import tomllib
 except ModuleNotFoundError:  # pragma: no cover - older Pythons use the backport
     import tomli as tomllib
 
-__all__ = ["CellConfig", "ConfigError", "ConfigWatcher", "load_cell_config", "parse_cell_config", "build_supervisor"]
+__all__ = ["CellConfig", "ConfigError", "ConfigWatcher", "load_cell_config", "parse_cell_config"]
 
 _SECTIONS = ("cameras", "robot", "tool", "workspace", "supervisor", "perception", "avoidance")
 _PROTOCOLS = ("assys", "rmi")
@@ -74,13 +74,9 @@ def _take(table: dict, name: str, key: str, kind, required: bool = False, defaul
         return default
     value = table[key]
     if kind is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ConfigError(f"{_where(name, key)}: must be a finite number, got {value!r}")
-        return float(value)
+        return check_finite(value, f"{_where(name, key)}:", ConfigError)
     if kind is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{_where(name, key)}: must be an integer, got {value!r}")
-        return value
+        return check_integer(value, f"{_where(name, key)}:", error=ConfigError)
     if kind is str:
         if not isinstance(value, str) or not value:
             raise ConfigError(f"{_where(name, key)}: must be a non-empty string, got {value!r}")
@@ -94,10 +90,13 @@ def _vector(table: dict, name: str, key: str, length: int, required: bool = Fals
             raise ConfigError(f"{_where(name, key)}: missing (required)")
         return default
     value = table[key]
-    if (not isinstance(value, list) or len(value) != length
-            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)):
+    if not isinstance(value, list) or len(value) != length or not all(is_finite_number(v) for v in value):
         raise ConfigError(f"{_where(name, key)}: must be a list of {length} finite numbers, got {value!r}")
     return tuple(float(v) for v in value)
+
+
+def _positive(table: dict, name: str, key: str, default: float) -> float:
+    return check_positive(table.get(key, default), f"{_where(name, key)}:", ConfigError)
 
 
 def _check_keys(table, name: str, known) -> dict:
@@ -106,9 +105,9 @@ def _check_keys(table, name: str, known) -> dict:
 
 def parse_cell_config(data: dict, base_dir: Path = Path("."), source: Optional[Path] = None) -> CellConfig:
     """Validate a parsed TOML document; raises :class:`ConfigError` naming the bad key."""
-    from .avoidance import AvoidanceConfig, Workspace
-    from .perception import PerceptionConfig
-    from .supervisor import SupervisorConfig
+    from ..avoidance import AvoidanceConfig, Workspace
+    from ..perception import PerceptionConfig
+    from ..supervisor import SupervisorConfig
 
     _check_keys(data, "top level", _SECTIONS)
     for required in ("cameras", "robot"):
@@ -133,12 +132,9 @@ def parse_cell_config(data: dict, base_dir: Path = Path("."), source: Optional[P
     calibration = base_dir / _take(cams, "cameras", "calibration", str, required=True)
     if not calibration.is_file():
         raise ConfigError(f"[cameras] calibration: file {calibration} does not exist")
-    sync = _take(cams, "cameras", "sync_tolerance_s", float, default=0.035)
-    max_age = _take(cams, "cameras", "max_age_s", float, default=0.2)
-    cam_timeout = _take(cams, "cameras", "timeout_s", float, default=2.0)
-    for key, value in (("sync_tolerance_s", sync), ("max_age_s", max_age), ("timeout_s", cam_timeout)):
-        if value <= 0:
-            raise ConfigError(f"[cameras] {key}: must be > 0, got {value}")
+    sync = _positive(cams, "cameras", "sync_tolerance_s", 0.035)
+    max_age = _positive(cams, "cameras", "max_age_s", 0.2)
+    cam_timeout = _positive(cams, "cameras", "timeout_s", 2.0)
 
     robot = _check_keys(data["robot"], "robot", ("protocol", "host", "port", "timeout_s", "regular_program",
                                                   "flange_from_tool"))
@@ -146,24 +142,18 @@ def parse_cell_config(data: dict, base_dir: Path = Path("."), source: Optional[P
     if protocol not in _PROTOCOLS:
         raise ConfigError(f"[robot] protocol: must be one of {', '.join(_PROTOCOLS)}, got {protocol!r}")
     host = _take(robot, "robot", "host", str, required=True)
-    port = _take(robot, "robot", "port", int, default=6000 if protocol == "assys" else 16001)
-    if not 1 <= port <= 65535:
-        raise ConfigError(f"[robot] port: must be 1..65535, got {port}")
-    robot_timeout = _take(robot, "robot", "timeout_s", float, default=2.0)
-    if robot_timeout <= 0:
-        raise ConfigError(f"[robot] timeout_s: must be > 0, got {robot_timeout}")
+    port = check_integer(robot.get("port", 6000 if protocol == "assys" else 16001), "[robot] port:", 1, 65535,
+                         ConfigError)
+    robot_timeout = _positive(robot, "robot", "timeout_s", 2.0)
     program = robot.get("regular_program")
     if (not isinstance(program, list) or not program or not all(
-            isinstance(p, list) and len(p) == 6 and all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                                        and math.isfinite(v) for v in p) for p in program)):
+            isinstance(p, list) and len(p) == 6 and all(is_finite_number(v) for v in p) for p in program)):
         raise ConfigError(f"[robot] regular_program: must be a list of [x, y, z, w, p, r] poses (mm, deg), got {program!r}")
     flange = _vector(robot, "robot", "flange_from_tool", 6, default=(0.0, 0.0, 100.0, 0.0, 0.0, 0.0))
 
     tool = _check_keys(data.get("tool", {}), "tool", ("length_mm", "radius_mm"))
-    length = _take(tool, "tool", "length_mm", float, default=150.0)
-    radius = _take(tool, "tool", "radius_mm", float, default=25.0)
-    if length <= 0 or radius < 0:
-        raise ConfigError(f"[tool] length_mm must be > 0 and radius_mm >= 0, got {length} and {radius}")
+    length = check_positive(tool.get("length_mm", 150.0), "[tool] length_mm:", ConfigError)
+    radius = check_non_negative(tool.get("radius_mm", 25.0), "[tool] radius_mm:", ConfigError)
 
     workspace = _check_keys(data.get("workspace", {}), "workspace", ("min_mm", "max_mm"))
     ws_min = _vector(workspace, "workspace", "min_mm", 3, default=(300.0, -800.0, -20.0))
@@ -273,34 +263,3 @@ class ConfigWatcher:
         else:
             self._problem = ""
         return self._problem
-
-
-def build_supervisor(cell: CellConfig, config_watch: bool = True, log_path=None):
-    """The real devices of ``cell`` wired into a (not started) :class:`~assys.supervisor.Supervisor`."""
-    from .avoidance import Tool
-    from .cameras import MjpegCamera, SyncedRig
-    from .geometry import CameraRig
-    from .robot import ArmKinematics, AssysLink, RmiLink
-    from .supervisor import Supervisor
-
-    try:
-        calibration = CameraRig.load(cell.calibration)
-    except ValueError as exc:
-        raise ConfigError(f"[cameras] calibration: {exc}") from None
-    if len(calibration) != len(cell.camera_urls):
-        raise ConfigError(f"[cameras] calibration: {cell.calibration} has {len(calibration)} cameras, "
-                          f"urls lists {len(cell.camera_urls)}")
-    cams = [MjpegCamera(url, cell.username, cell.password, name=name, timeout_s=cell.camera_timeout_s)
-            for url, name in zip(cell.camera_urls, cell.camera_names)]
-    rig = SyncedRig(cams, sync_tolerance_s=cell.sync_tolerance_s, max_age_s=cell.max_age_s)
-    regular = [list(p) for p in cell.regular_program]
-    if cell.protocol == "assys":
-        link = AssysLink(cell.robot_host, cell.robot_port, timeout_s=cell.robot_timeout_s)
-    else:
-        link = RmiLink(cell.robot_host, cell.robot_port, regular_program=regular)
-    kinematics = ArmKinematics(flange_from_tool_pose=list(cell.flange_from_tool))
-    watcher = ConfigWatcher(cell.source, cell) if (config_watch and cell.source is not None) else None
-    return Supervisor(rig, calibration, link, regular, config=cell.supervisor, perception=cell.perception,
-                      avoidance=cell.avoidance, tool=Tool(cell.tool_length_mm, cell.tool_radius_mm),
-                      kinematics=kinematics, log_path=log_path or cell.log_path,
-                      config_problem=None if watcher is None else watcher.problem)

@@ -1,8 +1,8 @@
 """Benchmark of the avoidance planner (issues 9 and 15).
 
 Prints, for seeded suite scenes (assys.avoidance.scenarios):
-* median wall time of a full plan (fuzzy steps + certificates + decimation) for 1, 2 and 3
-  boxes, against the previous implementation measured in the same run, interleaved scene by
+* median wall time (and this thread's CPU time) of a full plan (fuzzy steps + certificates +
+  decimation) for 1, 2 and 3 boxes, against the previous implementation measured in the same run, interleaved scene by
   scene: the pure-Python clearance certificate of commit ``--baseline`` (default 0a3c4b2, the
   last commit before the planner used the C++ certificate), imported from ``git archive`` of
   that commit into a temporary package; also the same start and goal planned without obstacles;
@@ -52,6 +52,15 @@ def _times(fn, repeat: int) -> list:
         fn()
         out.append(time.perf_counter() - t0)
     return out
+
+
+def _wall_and_cpu(fn, wall: list, cpu: list) -> None:
+    """Append the wall time and this thread's CPU time (s) of one call (the CPU time does not
+    count the time other processes hold the core, so it is steadier on a loaded machine)."""
+    t0, c0 = time.perf_counter(), time.thread_time()
+    fn()
+    cpu.append(time.thread_time() - c0)
+    wall.append(time.perf_counter() - t0)
 
 
 def load_baseline(rev: str, into: Path):
@@ -123,19 +132,19 @@ def main() -> int:
 
     print(f"avoidance benchmark: {args.scenes} scenes per box count, {args.repeat} timed runs per plan, "
           f"medians over all runs; previous = commit {args.baseline} (Python certificate), timed interleaved")
-    print("| boxes | plan median [ms] | previous [ms] | speed-up | no-obstacle plan [ms] | steps median "
-          "| commands median | fallback steps | reached | plans identical |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| boxes | plan median [ms] | previous [ms] | speed-up | plan CPU [ms] | previous CPU [ms] | speed-up (CPU) "
+          "| no-obstacle plan [ms] | steps median | commands median | fallback steps | reached | plans identical |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     ratios_to_shortest, above_lower = [], []
     for n, scenes in by_count.items():
-        times, prev, base, steps, cmds, reached, fallback, identical = [], [], [], [], [], 0, 0, 0
+        times, prev, cpu, prev_cpu, base, steps, cmds, reached, fallback, identical = [], [], [], [], [], [], [], 0, 0, 0
         for sc in scenes:
             converted = convert(sc)
             plan = plan_avoidance(sc.start_pose, sc.goal_pose, sc.boxes, sc.tool, cfg)
             identical += same_plan(plan, plan_base(sc, converted))
             for _ in range(args.repeat):  # alternate new and previous: the same load on both
-                times += _times(lambda: plan_avoidance(sc.start_pose, sc.goal_pose, sc.boxes, sc.tool, cfg), 1)
-                prev += _times(lambda: plan_base(sc, converted), 1)
+                _wall_and_cpu(lambda: plan_avoidance(sc.start_pose, sc.goal_pose, sc.boxes, sc.tool, cfg), times, cpu)
+                _wall_and_cpu(lambda: plan_base(sc, converted), prev, prev_cpu)
             base += _times(lambda: plan_avoidance(sc.start_pose, sc.goal_pose, [], sc.tool, cfg), args.repeat)
             steps.append(plan.steps)
             cmds.append(len(plan.commands))
@@ -148,8 +157,9 @@ def main() -> int:
                 ratios_to_shortest.append((n, plan.path_length_mm / length))
                 above_lower.append(plan.path_length_mm / lower_bound_length(sc.start_pose[:3], sc.goal_pose[:3],
                                                                             sc.boxes, grow, floor))
-        med, pmed, bmed = (statistics.median(v) * 1e3 for v in (times, prev, base))
-        print(f"| {n} | {med:.2f} | {pmed:.2f} | x{pmed / med:.1f} | {bmed:.2f} | {statistics.median(steps):.0f} "
+        med, pmed, cmed, pcmed, bmed = (statistics.median(v) * 1e3 for v in (times, prev, cpu, prev_cpu, base))
+        print(f"| {n} | {med:.2f} | {pmed:.2f} | x{pmed / med:.1f} | {cmed:.2f} | {pcmed:.2f} | x{pcmed / cmed:.1f} "
+              f"| {bmed:.2f} | {statistics.median(steps):.0f} "
               f"| {statistics.median(cmds):.0f} | {fallback / sum(steps):.2%} | {reached}/{len(scenes)} "
               f"| {identical}/{len(scenes)} |")
 

@@ -102,23 +102,28 @@ def wpr_from_quats(quats) -> np.ndarray:
     """Unit quaternions (N, 4) ``(w, x, y, z)`` to FANUC (W, P, R) in degrees, shape (N, 3).
 
     Row by row the same numbers as ``wpr_from_rotation(matrix_from_quat(q))`` (the same
-    element-wise operations, vectorised), including the gimbal-lock rule.
+    operations on plain floats; ``math`` and numpy call the same libm here), including the
+    gimbal-lock rule. Written per row: for the few dozen poses of a plan, numpy's per-call
+    overhead costs more than the arithmetic.
     """
-    q = np.asarray(quats, dtype=float).reshape(-1, 4)
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    m00 = 1 - 2 * (y * y + z * z)
-    m01 = 2 * (x * y - w * z)
-    m10 = 2 * (x * y + w * z)
-    m11 = 1 - 2 * (x * x + z * z)
-    m20 = 2 * (x * z - w * y)
-    m21 = 2 * (y * z + w * x)
-    m22 = 1 - 2 * (x * x + y * y)
-    sp = np.minimum(1.0, np.maximum(-1.0, -m20))
-    p = np.arcsin(sp)
-    regular = np.abs(sp) < 1.0 - 1e-12
-    w_out = np.where(regular, np.arctan2(m21, m22), 0.0)
-    r_out = np.where(regular, np.arctan2(m10, m00), np.arctan2(-m01, m11))
-    return np.degrees(np.stack([w_out, p, r_out], axis=1))
+    rows = []
+    asin, atan2, degrees = math.asin, math.atan2, math.degrees
+    for q in quats:
+        w, x, y, z = float(q[0]), float(q[1]), float(q[2]), float(q[3])
+        m00 = 1 - 2 * (y * y + z * z)
+        m01 = 2 * (x * y - w * z)
+        m10 = 2 * (x * y + w * z)
+        m11 = 1 - 2 * (x * x + z * z)
+        m20 = 2 * (x * z - w * y)
+        m21 = 2 * (y * z + w * x)
+        m22 = 1 - 2 * (x * x + y * y)
+        sp = -m20
+        sp = 1.0 if sp > 1.0 else (-1.0 if sp < -1.0 else sp)
+        if abs(sp) < 1.0 - 1e-12:
+            rows.append((degrees(atan2(m21, m22)), degrees(asin(sp)), degrees(atan2(m10, m00))))
+        else:  # gimbal lock, as wpr_from_rotation
+            rows.append((0.0, degrees(asin(sp)), degrees(atan2(-m01, m11))))
+    return np.array(rows, dtype=float).reshape(-1, 3)
 
 
 def matrix_from_pose(pose) -> np.ndarray:

@@ -50,8 +50,10 @@
 //   reach slacks are concave along a translation and attain their minimum at an end.
 //
 // The arithmetic follows the previous pure-Python implementation (assys.avoidance.clearance
-// before the C++ port) operation by operation, so plans are the same bit for bit (checked by
-// bench/bench_avoidance.py --compare over the suite's scenes).
+// before the C++ port, commit 0a3c4b2) operation by operation, so plans are the same bit for bit
+// (bench/bench_avoidance.py compares every plan with that commit's; --identity N over the first
+// N suite scenes). One known source of a last-bit difference: std::hypot (reach) and Python's
+// math.hypot may round differently; no plan of the 5000 suite scenes is affected.
 #pragma once
 
 #include <array>

@@ -38,6 +38,7 @@ import numpy as np
 
 from .. import _core
 from ..box import Box
+from ..config_tables import check_finite, check_non_negative, check_positive
 from ..transforms import matrix_from_pose
 # the pose functions callers used to take from here (they live in assys.transforms)
 from ..transforms import matrix_from_quat, quat_from_matrix, quat_from_pose, quat_slerp  # noqa: F401
@@ -68,19 +69,8 @@ class Tool:
     radius_mm: float = 25.0
 
     def __post_init__(self):
-        for name in ("length_mm", "radius_mm"):
-            v = getattr(self, name)
-            try:
-                v = float(v)
-            except (TypeError, ValueError):
-                raise ValueError(f"Tool {name} must be a number, got {v!r}") from None
-            if not math.isfinite(v):
-                raise ValueError(f"Tool {name} must be finite, got {v}")
-            object.__setattr__(self, name, v)
-        if self.length_mm <= 0.0:
-            raise ValueError(f"Tool length_mm must be > 0, got {self.length_mm}")
-        if self.radius_mm < 0.0:
-            raise ValueError(f"Tool radius_mm must be >= 0, got {self.radius_mm}")
+        object.__setattr__(self, "length_mm", check_positive(self.length_mm, "Tool length_mm"))
+        object.__setattr__(self, "radius_mm", check_non_negative(self.radius_mm, "Tool radius_mm"))
 
     def axis_world(self, pose) -> np.ndarray:
         """Capsule axis end points (2, 3), world mm: row 0 the TCP, row 1 the flange end."""
@@ -116,16 +106,10 @@ class Workspace:
     wrist_offset_mm: float = 100.0
 
     def __post_init__(self):
-        for name in ("floor_z_mm", "floor_clearance_mm", "reach_mm", "shoulder_height_mm", "wrist_offset_mm"):
-            v = float(getattr(self, name))
-            if not math.isfinite(v):
-                raise ValueError(f"Workspace {name} must be finite, got {v}")
-            object.__setattr__(self, name, v)
-        if self.floor_clearance_mm < 0 or self.wrist_offset_mm < 0:
-            raise ValueError("Workspace floor_clearance_mm and wrist_offset_mm must be >= 0, got "
-                             f"{self.floor_clearance_mm} and {self.wrist_offset_mm}")
-        if self.reach_mm <= 0:
-            raise ValueError(f"Workspace reach_mm must be > 0, got {self.reach_mm}")
+        for name, check in (("floor_z_mm", check_finite), ("floor_clearance_mm", check_non_negative),
+                            ("reach_mm", check_positive), ("shoulder_height_mm", check_finite),
+                            ("wrist_offset_mm", check_non_negative)):
+            object.__setattr__(self, name, check(getattr(self, name), f"Workspace {name}"))
 
 
 def segment_box_distance(p0, p1, box: Box) -> float:

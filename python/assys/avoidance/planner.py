@@ -26,6 +26,7 @@ from typing import List, Optional, Sequence, Tuple, Union
 import numpy as np
 
 from ..box import Box
+from ..config_tables import check_fields
 from ..transforms import (
     quat_angle,
     quat_from_pose,
@@ -241,22 +242,11 @@ class AvoidanceConfig:
     rule_base: Optional[Union[str, Path, Engine]] = None
 
     def __post_init__(self):
-        positive = ("step_mm", "big_mm", "small_mm", "very_small_mm", "max_rotation_step_deg", "influence_mm")
-        for name in positive + ("clearance_mm",):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ValueError(f"AvoidanceConfig.{name} must be a finite number, got {v!r}")
-        for name in positive:
-            if getattr(self, name) <= 0:
-                raise ValueError(f"AvoidanceConfig.{name} must be > 0, got {getattr(self, name)}")
-        if self.clearance_mm < 0:
-            raise ValueError(f"AvoidanceConfig.clearance_mm must be >= 0, got {self.clearance_mm}")
+        check_fields(self, positive=("step_mm", "big_mm", "small_mm", "very_small_mm", "max_rotation_step_deg",
+                                     "influence_mm"), non_negative=("clearance_mm",),
+                     integers=("decimation", "max_steps", "stall_steps", "max_obstacles"), prefix="AvoidanceConfig.")
         if self.max_rotation_step_deg > 180:
             raise ValueError(f"AvoidanceConfig.max_rotation_step_deg must be <= 180, got {self.max_rotation_step_deg}")
-        for name in ("decimation", "max_steps", "stall_steps", "max_obstacles"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"AvoidanceConfig.{name} must be an integer >= 1, got {v!r}")
         if not isinstance(self.workspace, Workspace):
             raise ValueError(f"AvoidanceConfig.workspace must be a Workspace, got {type(self.workspace).__name__}")
 

@@ -167,13 +167,6 @@ class FloorShadow:
     occlusion: np.ndarray = field(repr=False)
 
 
-def _projected_hull(L: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """xy (M, 2) of points projected from the light point L onto z = 0."""
-    z = np.minimum(pts[:, 2], L[2] - 20.0)  # a point at the light's height would throw to infinity
-    s = L[2] / (L[2] - z)
-    return L[:2] + (pts[:, :2] - L[:2]) * s[:, None]
-
-
 def floor_shadow(light: Light, hulls: list, extent_mm) -> FloorShadow | None:
     """Rasterised floor shadow of the solids (each given by its hull points (M, 3)) for one light,
     clipped to the floor ``extent_mm = (x_min, y_min, x_max, y_max)``; None when nothing falls
@@ -184,23 +177,37 @@ def floor_shadow(light: Light, hulls: list, extent_mm) -> FloorShadow | None:
     # hard shadows on a 2 mm raster; soft ones on 8 mm (their edges are wide) with 100 samples,
     # each then worth 1 % of the light, so the samples' overlapping copies blend smoothly
     res = 2.0 if light.is_point else 8.0
-    projected = [[_projected_hull(L, h) for h in hulls] for L in samples]
-    allp = np.vstack([p for per in projected for p in per])
+    # all samples of a solid at once: (S, M, 2)
+    per_solid = []
+    for h in hulls:
+        z = np.minimum(h[:, 2], samples[:, 2:3] - 20.0)  # (S, M): a point at the light's height throws to infinity
+        scale = samples[:, 2:3] / (samples[:, 2:3] - z)
+        per_solid.append(samples[:, None, :2] + (h[None, :, :2] - samples[:, None, :2]) * scale[..., None])
+    lo_s = np.min([ps.min(axis=1) for ps in per_solid], axis=0)  # (S, 2) per-sample bounds
+    hi_s = np.max([ps.max(axis=1) for ps in per_solid], axis=0)
     x_min, y_min, x_max, y_max = extent_mm
-    lo = np.maximum(allp.min(axis=0) - 4 * res, [x_min, y_min])
-    hi = np.minimum(allp.max(axis=0) + 4 * res, [x_max, y_max])
+    lo = np.maximum(lo_s.min(axis=0) - 4 * res, [x_min, y_min])
+    hi = np.minimum(hi_s.max(axis=0) + 4 * res, [x_max, y_max])
     if np.any(hi <= lo):
         return None
     lo = np.floor(lo / res) * res
     nx, ny = (int(v) for v in np.ceil((hi - lo) / res) + 1)
+    pix = [((ps - lo) / res).astype(np.float32) for ps in per_solid]  # raster coordinates
+    r_lo = np.maximum(np.floor((lo_s - lo) / res).astype(int) - 2, 0)
+    r_hi = np.minimum(np.ceil((hi_s - lo) / res).astype(int) + 3, [nx, ny])
     acc = np.zeros((ny, nx), np.float32)
     canvas = np.zeros((ny, nx), np.uint8)
-    for per in projected:
-        canvas[:] = 0
-        for p in per:
-            hull = cv2.convexHull(((p - lo) / res).astype(np.float32))
+    for k in range(len(samples)):
+        (x0, y0), (x1, y1) = r_lo[k], r_hi[k]
+        if x1 <= x0 or y1 <= y0:
+            continue
+        for q in pix:
+            hull = cv2.convexHull(q[k])
             cv2.fillConvexPoly(canvas, np.round(hull.reshape(-1, 2) * 16).astype(np.int32), 255, cv2.LINE_AA, shift=4)
-        acc += canvas
+        # accumulate and clear only this sample's own rectangle of the raster
+        sub = canvas[y0:y1, x0:x1]
+        cv2.accumulate(sub, acc[y0:y1, x0:x1])
+        sub.fill(0)
     acc *= 1.0 / (255.0 * len(samples))
     if not light.is_point:
         acc = cv2.GaussianBlur(acc, (0, 0), 1.0)

@@ -4,7 +4,7 @@ Every primitive knows four things, all in the world frame (mm) and all exact: wh
 lie inside it (:func:`contains`, the ground truth of occupancy), where a ray first meets it
 (:func:`intersect`, the renderer's ray caster), its axis-aligned bounds (:func:`aabb`) and a
 point set whose convex hull is the solid (:func:`hull_points`, for shadow outlines; exact for
-boxes and prisms, 96-gon / 162-point sphere samples for round solids).
+boxes and prisms, circumscribed 96-gon / 96-point sphere samples for round solids).
 
 Primitives: :class:`~assys.Box` (z-rotated box), :class:`Cylinder` (vertical), :class:`Prism`
 (convex polygon extruded vertically) and :class:`Capsule` (segment swept by a sphere; a
@@ -186,7 +186,7 @@ def _fibonacci_sphere(n: int) -> np.ndarray:
 
 
 _CIRCLE = np.exp(1j * np.linspace(0.0, 2.0 * np.pi, 96, endpoint=False))
-_SPHERE = _fibonacci_sphere(162)
+_SPHERE = _fibonacci_sphere(96)
 
 
 def hull_points(prim: Primitive) -> np.ndarray:
@@ -204,7 +204,7 @@ def hull_points(prim: Primitive) -> np.ndarray:
         return np.vstack([np.column_stack([xy, np.full(len(xy), prim.z0_mm)]),
                           np.column_stack([xy, np.full(len(xy), prim.z1_mm)])])
     if isinstance(prim, Capsule):
-        s = _SPHERE * (prim.radius_mm * 1.02)  # 162 points: the hull's faces cut < 2 % of the radius
+        s = _SPHERE * (prim.radius_mm * 1.04)  # 96 points: the hull's faces cut < 4 % of the radius
         return np.vstack([prim.p0_mm + s, prim.p1_mm + s])
     raise TypeError(f"not a primitive: {type(prim).__name__}")
 

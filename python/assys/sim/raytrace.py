@@ -160,7 +160,7 @@ def shade(items: list[Item], origin: np.ndarray, dirs: np.ndarray, t: np.ndarray
     shadow rays (pass 2 of the renderer reuses its pixel's)."""
     n = len(dirs)
     out = np.zeros((n, 3), np.float32)
-    n_lights = 0 if lighting is None else len(lighting.lights)
+    n_lights = 0 if lighting is None or not lighting.lights else len(lighting.lights)
     vis_out = np.ones((n, n_lights), np.float32)
     hit = np.flatnonzero(item >= 0)
     if len(hit) == 0:
@@ -176,7 +176,7 @@ def shade(items: list[Item], origin: np.ndarray, dirs: np.ndarray, t: np.ndarray
         normals[m] = surface_normals(it.prim, pts[m], fh[m])
         uv = surface_uv(it.prim, pts[m], fh[m])
         col[m] = albedo(it.material, floor_bgr, uv, fh[m], it.prim, it.part_index)
-    if lighting is None:
+    if lighting is None or not lighting.lights:
         e = _LEGACY_AMBIENT + (1.0 - _LEGACY_AMBIENT) * np.maximum(0.0, normals @ _LEGACY_LIGHT_DIR)
     else:
         e = np.full(len(hit), lighting.ambient)

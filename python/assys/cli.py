@@ -15,7 +15,7 @@ COMMAND_MODULES = [
     "assys.app.demo",
     "assys.app.run",
     "assys.app.replay",
-    "assys.perception.cli",
+    "assys.app.reconstruct",
     "assys.calibration.cli",
     "assys.cameras.cli",
     "assys.sim.cli",

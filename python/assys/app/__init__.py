@@ -10,5 +10,7 @@ Nothing below imports this package; it is the only package (besides the tests) t
 - :mod:`.replay`: ``assys replay``, a recorded session served through virtual cameras, the
   virtual controller standing in for the robot.
 - :mod:`.demo`: ``assys demo``, the whole system on the simulated cell with its verdict.
+- :mod:`.reconstruct`: ``assys reconstruct``, perception once on the simulated cell or on image
+  files, with its pictures.
 - :mod:`.console`: the status lines and timing tables the commands print.
 """

@@ -1,7 +1,9 @@
 """``assys reconstruct``: run perception once and write the pictures.
 
 On the simulated cell (default) or on image files from a real rig (a set of empty-cell frames
-for the background and a set with the obstacle, one per camera, plus the rig file).
+for the background and a set with the obstacle, one per camera, plus the rig file). Wiring, so
+it lives in :mod:`assys.app`: it may take its pictures from the simulator, which
+:mod:`assys.perception` never imports.
 """
 
 from __future__ import annotations
@@ -13,7 +15,11 @@ from pathlib import Path
 import numpy as np
 
 
+__all__ = ["register", "run"]
+
+
 def register(subparsers) -> None:
+    """Add ``reconstruct`` to the assys CLI."""
     p = subparsers.add_parser("reconstruct", help="reconstruct the obstacle once and write overlay and 3D pictures",
                               description=__doc__)
     p.add_argument("--rig", type=Path, help="rig file (default: the simulated cell's rig)")
@@ -40,8 +46,8 @@ def run(args: argparse.Namespace) -> int:
     import cv2
 
     from ..geometry import CameraRig
-    from . import ObstacleDetector, PerceptionConfig
-    from .overlay import draw_reconstruction, plot_reconstruction_3d
+    from ..perception import ObstacleDetector, PerceptionConfig
+    from ..perception.overlay import draw_reconstruction, plot_reconstruction_3d
 
     truth = None
     if args.images:

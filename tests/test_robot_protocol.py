@@ -244,7 +244,13 @@ def test_assys_client_handler_survives_any_line(data):
     from assys.robot import AssysLink, EventKind
 
     link = AssysLink()
-    link._handle(data)  # not connected: only the parsing and dispatch run
+    valid = link._frame(data)  # not connected: only the parsing and dispatch run
+    try:
+        p.parse_line(data)
+        parsed = True
+    except p.ProtocolError:
+        parsed = False
+    assert valid == parsed  # only a complete, valid line feeds the silence watchdog
     while not link.events.empty():
         assert link.events.get().kind in (EventKind.FAULT, EventKind.HELD, EventKind.WAYPOINT_REACHED,
                                           EventKind.PATH_DONE)

@@ -1,9 +1,10 @@
 """The PC side of the assys line protocol (ASSYS/1): a :class:`RobotLink` for the KAREL server.
 
-Owns the client connection to the controller's KAREL server (or the virtual controller): the
-HELLO handshake, request/acknowledgement matching by sequence number, the PC heartbeat (PING)
-and the watch on the controller's answers, and the translation of controller events into
-:class:`~assys.robot.link.RobotEvent`.
+Owns the ASSYS/1 side of the client connection to the controller's KAREL server (or the virtual
+controller): the HELLO handshake, request/acknowledgement matching by sequence number, the PC
+heartbeat (PING), and the translation of controller events into
+:class:`~assys.robot.link.RobotEvent`. Socket, reader, silence watchdog, heartbeat thread and
+loss handling are :class:`~assys.robot.socket_link.SocketLink`'s.
 """
 
 from __future__ import annotations
@@ -14,10 +15,11 @@ import time
 
 import numpy as np
 
-from .link import (CommandRejectedError, EventKind, LinkLostError, RobotEvent, RobotFaultError, RobotLink,
-                   RobotLinkError, RobotState, RobotStatus, validate_path)
-from .protocol import (MAX_LINE_BYTES, PROTOCOL_NAME, PROTOCOL_VERSION, LineFramer, ProtocolError, decode_pose,
-                       encode_pose, format_fixed, format_line, next_seq, parse_int, parse_line)
+from .link import (CommandRejectedError, EventKind, LinkLostError, RobotEvent, RobotFaultError, RobotLinkError,
+                   RobotState, RobotStatus, validate_path)
+from .protocol import (MAX_LINE_BYTES, PROTOCOL_NAME, PROTOCOL_VERSION, ProtocolError, decode_pose, encode_pose,
+                       format_fixed, format_line, next_seq, parse_int, parse_line)
+from .socket_link import SocketLink
 
 __all__ = ["AssysLink"]
 
@@ -30,7 +32,7 @@ class _Pending:
         self.message = None
 
 
-class AssysLink(RobotLink):
+class AssysLink(SocketLink):
     """:class:`RobotLink` over ASSYS/1 (``docs/robot-protocol.md``).
 
     Parameters
@@ -40,157 +42,84 @@ class AssysLink(RobotLink):
     timeout_s : float
         Reply timeout of each request, s.
     heartbeat_s : float, optional
-        PING period; default a quarter of the controller's announced timeout (at most 0.1 s).
-        The link is declared lost when the controller sends nothing for the controller's
-        heartbeat timeout.
+        PING period; default a quarter of the silence limit (at most 0.1 s).
+
+    Notes
+    -----
+    The link is declared lost when no complete, valid line arrives from the controller for
+    ``silence_limit_s`` = the smaller of ``timeout_s`` and the controller's heartbeat timeout
+    (announced in the HELLO reply); every PING is answered, so a healthy controller is never
+    that quiet. Garbage lines are ``FAULT PROTOCOL`` events and do not count.
     """
+
+    PROTOCOL = "assys"
+    MAX_FRAME_BYTES = MAX_LINE_BYTES
 
     def __init__(self, host: str = "127.0.0.1", port: int = 6000, timeout_s: float = 2.0,
                  heartbeat_s: float | None = None):
-        super().__init__()
-        self.host, self.port = host, int(port)
-        self.timeout_s = float(timeout_s)
-        self._requested_heartbeat_s = heartbeat_s
-        self.heartbeat_s = 0.1
-        self.silence_limit_s = 0.5
+        super().__init__(host, port, timeout_s, heartbeat_s, silence_limit_s=timeout_s)  # HELLO lowers the limit
+        self._requested_heartbeat_s = self.heartbeat_s
         self.max_path_points = 0
-        self._sock: socket.socket | None = None
-        self._send_lock = threading.Lock()
-        self._lock = threading.Condition()
         self._pending: dict = {}
         self._seq = 0
         self._peer_seq = 0
-        self._alive = False
-        self._last_rx = 0.0
-        self._threads: list = []
         self._held_pose = None
         self._held_count = 0
         self._fault_count = 0
         self._last_fault = ""
-        self._stopping = threading.Event()
 
-    # ------------------------------------------------------------ connection
-    def connect(self) -> None:
-        """Connect, handshake (HELLO) and start the reader and heartbeat threads.
-
-        Raises
-        ------
-        LinkLostError
-            Cannot connect or no handshake reply.
-        CommandRejectedError
-            The controller refused the handshake (e.g. ``VERSION``).
-        """
-        self.close()
+    # ------------------------------------------------------------ SocketLink hooks
+    def _open(self) -> socket.socket:
         try:
-            sock = socket.create_connection((self.host, self.port), timeout=self.timeout_s)
+            return socket.create_connection((self.host, self.port), timeout=self.timeout_s)
         except OSError as error:
             raise LinkLostError(f"cannot connect to the assys server at {self.host}:{self.port}: {error}") from None
-        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        sock.settimeout(0.05)
-        self._stopping = threading.Event()
-        with self._lock:
-            self._sock, self._seq, self._peer_seq = sock, 0, 0
-            self._pending.clear()
-            self._alive = True
-            self._last_rx = time.monotonic()
-        reader = threading.Thread(target=self._reader, name="assys-reader", daemon=True)
-        reader.start()
-        self._threads = [reader]
+
+    def _reset_session(self) -> None:
+        self._seq, self._peer_seq = 0, 0
+        self._pending.clear()
+
+    def _handshake(self) -> None:
+        """HELLO: the controller's heartbeat timeout and path limit; sets the silence limit and the PING period."""
         try:
             reply = self._request("HELLO", PROTOCOL_NAME, str(PROTOCOL_VERSION))
             timeout_ms = parse_int(reply.fields[3], 1, 600_000, "heartbeat timeout")
             self.max_path_points = parse_int(reply.fields[4], 1, 9999, "max points")
         except (ProtocolError, IndexError) as error:
-            self.close()
             raise LinkLostError(f"bad HELLO reply: {error}") from None
-        except RobotLinkError:
-            self.close()
-            raise
-        self.silence_limit_s = timeout_ms / 1000.0
+        self.silence_limit_s = min(self.timeout_s, timeout_ms / 1000.0)
         self.heartbeat_s = self._requested_heartbeat_s or min(0.1, self.silence_limit_s / 4.0)
-        beat = threading.Thread(target=self._heartbeat, name="assys-heartbeat", daemon=True)
-        beat.start()
-        self._threads.append(beat)
 
-    def close(self) -> None:
-        """Say BYE (best effort) and close; the controller holds the robot."""
-        if self._alive and self._sock is not None:
-            try:
-                self._request("BYE", timeout_s=0.3)
-            except RobotLinkError:
-                pass
-        self._shutdown()
-        for thread in self._threads:
-            if thread is not threading.current_thread():
-                thread.join(timeout=1.0)
-        self._threads = []
+    def _goodbye(self) -> None:
+        self._request("BYE", timeout_s=0.3)
 
-    def _shutdown(self) -> None:
-        self._stopping.set()
-        with self._lock:
-            sock, self._sock = self._sock, None
-            self._alive = False
-            for pending in self._pending.values():
-                pending.done.set()
-            self._lock.notify_all()
-        if sock is not None:
-            try:
-                sock.shutdown(socket.SHUT_RDWR)  # wakes the reader blocked in recv
-            except OSError:
-                pass
-            try:
-                sock.close()
-            except OSError:
-                pass
+    def _latch_lost(self) -> None:
+        self._last_fault = "LINK_LOST"
+        self._fault_count += 1
 
-    def _lost(self, detail: str) -> None:
-        with self._lock:
-            if not self._alive:
-                return
-            self._last_fault = "LINK_LOST"
-            self._fault_count += 1
-        self.events.put(RobotEvent(EventKind.FAULT, code="LINK_LOST", message=detail))
-        self._shutdown()
+    def _wake(self) -> None:
+        for pending in self._pending.values():
+            pending.done.set()
 
-    # ------------------------------------------------------------ background
-    def _reader(self) -> None:
-        try:
-            self._read_loop()
-        except Exception as error:  # noqa: BLE001 - a dead reader must stop the heartbeat, or the controller never holds
-            self._lost(f"reader failed: {error!r}")
+    def _beat(self) -> None:
+        self._send_only("PING")
 
-    def _read_loop(self) -> None:
-        framer = LineFramer(MAX_LINE_BYTES)
-        sock = self._sock
-        while self._alive:
-            try:
-                data = sock.recv(4096)
-            except socket.timeout:
-                if time.monotonic() - self._last_rx > self.silence_limit_s:
-                    self._lost(f"controller silent for more than {self.silence_limit_s:.3f} s")
-                    return
-                continue
-            except OSError as error:
-                self._lost(f"receive failed: {error}")
-                return
-            if not data:
-                self._lost("controller closed the connection")
-                return
-            for item in framer.feed(data):
-                self._handle(item)
-
-    def _handle(self, item) -> None:
+    def _frame(self, item) -> bool:
         try:
             if isinstance(item, ProtocolError):
                 raise item
             message = parse_line(item)
         except ProtocolError as error:
             self._protocol_fault(f"unreadable line from the controller: {error}")
-            return
+            return False
         if message.seq != next_seq(self._peer_seq):
             self._protocol_fault(f"controller sequence {message.seq} after {self._peer_seq}")
         self._peer_seq = message.seq
-        self._last_rx = time.monotonic()
+        self._handle(message)
+        return True
+
+    # ------------------------------------------------------------ messages
+    def _handle(self, message) -> None:
         if message.verb in ("ACK", "ERR"):
             try:
                 request = parse_int(message.fields[0], 0, 99_999_999, "request seq") if message.fields else -1
@@ -238,43 +167,32 @@ class AssysLink(RobotLink):
             self._lock.notify_all()
         self.events.put(RobotEvent(EventKind.FAULT, code="PROTOCOL", message=detail))
 
-    def _heartbeat(self) -> None:
-        while not self._stopping.wait(self.heartbeat_s):
-            if not self._alive:
-                return
-            try:
-                self._send_only("PING")
-            except RobotLinkError:
-                return
-            except Exception as error:  # noqa: BLE001
-                self._lost(f"heartbeat failed: {error!r}")
-                return
-
     # ------------------------------------------------------------ requests
     def _send_only(self, verb: str, *fields) -> _Pending:
         pending = _Pending()
         with self._send_lock:
             with self._lock:
                 if not self._alive or self._sock is None:
-                    raise LinkLostError("assys link is not connected")
+                    raise self._down_error()
                 self._seq = next_seq(self._seq)
                 seq = self._seq
                 self._pending[seq] = pending
-                sock = self._sock
             try:
-                sock.sendall(format_line(seq, verb, *fields))
-            except OSError as error:
-                self._lost(f"send failed: {error}")
-                raise LinkLostError(f"send failed: {error}") from None
+                self._write(format_line(seq, verb, *fields))
+            except LinkLostError:
+                with self._lock:
+                    self._pending.pop(seq, None)
+                raise
         return pending
 
     def _wait(self, pending: _Pending, verb: str, timeout_s: float | None = None):
         if not pending.done.wait(self.timeout_s if timeout_s is None else timeout_s):
-            self._lost(f"no reply to {verb} within {self.timeout_s} s")
-            raise LinkLostError(f"no reply to {verb}")
+            waited = self.timeout_s if timeout_s is None else timeout_s
+            self._lost(f"no reply to {verb} within {waited} s")
+            raise LinkLostError(f"no reply to {verb} within {waited} s")
         message = pending.message
         if message is None:
-            raise LinkLostError(f"link lost while waiting for the reply to {verb}")
+            raise self._down_error(f"waiting for the reply to {verb}")
         if message.verb == "ERR":
             code = message.fields[1] if len(message.fields) > 1 else "UNKNOWN"
             raise CommandRejectedError(code, " ".join(message.fields[2:]).replace("_", " "))
@@ -299,7 +217,7 @@ class AssysLink(RobotLink):
         with self._lock:
             while self._held_count == held_before:
                 if not self._alive:
-                    raise LinkLostError("link lost while holding")
+                    raise self._down_error("while holding")
                 if self._fault_count != faults_before and self._last_fault not in ("PROTOCOL",):
                     raise RobotFaultError(f"fault {self._last_fault} while holding")
                 remaining = deadline - time.monotonic()
@@ -332,8 +250,3 @@ class AssysLink(RobotLink):
         except (ValueError, IndexError) as error:
             raise RobotLinkError(f"bad STATUS reply {reply.fields}: {error}") from None
         return RobotStatus(state, True, index, count, fault)
-
-    @property
-    def connected(self) -> bool:
-        """Whether the link is up (handshake done, controller answering)."""
-        return self._alive

@@ -1,9 +1,10 @@
 """The robot link interface the supervisor uses, whatever the controller protocol.
 
-Owns :class:`RobotLink` (connect, read the TCP pose, hold, send a path, resume the regular
-program, status, events, close), the event and status records it produces and the exceptions
+Owns :class:`RobotLink` (connect, whether connected, read the TCP pose, hold, send a path,
+resume the regular program, status, events, close), the event and status records it produces and the exceptions
 it raises. :class:`~assys.robot.assys_link.AssysLink` (KAREL server) and
-:class:`~assys.robot.rmi.RmiLink` (FANUC RMI) implement it.
+:class:`~assys.robot.rmi.RmiLink` (FANUC RMI) implement it, both on
+:class:`~assys.robot.socket_link.SocketLink`.
 
 Every pose is ``(x, y, z, W, P, R)`` of the tool centre point in the world (robot base) frame,
 millimetres and degrees (:mod:`assys.transforms`).
@@ -165,8 +166,10 @@ class RobotLink(ABC):
     """What the supervisor needs from a robot controller.
 
     Implementations are thread-safe: events arrive on :attr:`events` (a ``queue.Queue`` of
-    :class:`RobotEvent`) from a background reader, and a lost link (no heartbeat answer within
-    the timeout, a closed socket) is reported as a ``FAULT`` event with code ``LINK_LOST``.
+    :class:`RobotEvent`) from a background reader, and a lost link (no complete, valid message
+    from the controller within the silence limit, no reply within the timeout, a closed socket)
+    is reported once as a ``FAULT`` event with code ``LINK_LOST`` and :attr:`connected` turns
+    false.
     Every blocking call has a timeout and raises :class:`RobotLinkError` subclasses; none
     returns silently after a failure.
     """
@@ -198,6 +201,13 @@ class RobotLink(ABC):
     @abstractmethod
     def status(self) -> RobotStatus:
         """Current controller status."""
+
+    @property
+    @abstractmethod
+    def connected(self) -> bool:
+        """Whether the link is up: connected and handshaken, and not lost since (no reply within
+        the timeout, no valid message within the silence limit, a closed socket). False from a
+        loss until :meth:`connect` succeeds again; never blocks, never talks to the controller."""
 
     @abstractmethod
     def close(self) -> None:

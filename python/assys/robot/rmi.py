@@ -13,23 +13,23 @@ RMI has no controller-side "regular program" the way the chapter's KAREL server 
 
 from __future__ import annotations
 
-import math
 import socket
 import threading
 import time
 
 import numpy as np
 
-from .link import (CommandRejectedError, EventKind, LinkLostError, RobotEvent, RobotFaultError, RobotLink,
-                   RobotLinkError, RobotState, RobotStatus, validate_path)
+from .link import (CommandRejectedError, EventKind, LinkLostError, RobotEvent, RobotFaultError, RobotLinkError,
+                   RobotState, RobotStatus, validate_path)
 from .protocol import LineFramer, ProtocolError
 from .rmi_protocol import (RMI_CONNECT_PORT, RMI_MAX_OUTSTANDING, RMI_MAX_PACKET_BYTES, RmiProtocolError, decode_packet,
                            encode_packet, is_int, packet_kind, pose_from_position, position_from_pose, rmi_error_name)
+from .socket_link import SocketLink
 
 __all__ = ["RmiLink"]
 
 
-class RmiLink(RobotLink):
+class RmiLink(SocketLink):
     """:class:`RobotLink` over FANUC RMI.
 
     Parameters
@@ -50,9 +50,12 @@ class RmiLink(RobotLink):
     uframe, utool : int
         Frame numbers set after initialising (world frame = UFrame 0).
     silence_timeout_s : float, optional
-        The link is declared lost (``FAULT LINK_LOST``) when the controller sends nothing for
-        this long, s; default ``timeout_s``. Keep it well above the controller's worst reply
-        time under load: a real controller holds the robot itself when the PC goes silent.
+        The link is declared lost (``FAULT LINK_LOST``) when no complete, valid packet arrives
+        from the controller for this long, s; default ``timeout_s``. Garbage and unparsable
+        packets are ``FAULT PROTOCOL`` events and do not count; the ``FRC_GetStatus``
+        heartbeat makes a healthy controller answer every ``heartbeat_s``. Keep it well above
+        the controller's worst reply time under load: a real controller holds the robot itself
+        when the PC goes silent.
 
     Notes
     -----
@@ -63,28 +66,21 @@ class RmiLink(RobotLink):
     latched in :meth:`status` until :meth:`resume_regular`. ``FRC_Terminate`` is ``LINK_LOST``.
     """
 
+    PROTOCOL = "rmi"
+    MAX_FRAME_BYTES = RMI_MAX_PACKET_BYTES
+    RECV_BYTES = 65536
+
     def __init__(self, host: str = "127.0.0.1", port: int = RMI_CONNECT_PORT, regular_program=None,
                  regular_speed_mm_s: float = 250.0, timeout_s: float = 2.0, heartbeat_s: float = 0.1,
                  uframe: int = 0, utool: int = 1, silence_timeout_s: float | None = None):
-        super().__init__()
-        self.host, self.port = host, int(port)
-        self.timeout_s, self.heartbeat_s = float(timeout_s), float(heartbeat_s)
-        self.silence_limit_s = self.timeout_s if silence_timeout_s is None else float(silence_timeout_s)
-        for name, value in (("timeout_s", self.timeout_s), ("heartbeat_s", self.heartbeat_s),
-                            ("silence_timeout_s", self.silence_limit_s)):
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {value}")
+        super().__init__(host, port, timeout_s, heartbeat_s,
+                         silence_limit_s=timeout_s if silence_timeout_s is None else silence_timeout_s)
         self.uframe, self.utool = int(uframe), int(utool)
         self.regular_program = None if regular_program is None else validate_path(regular_program, regular_speed_mm_s)
         self.regular_speed_mm_s = float(regular_speed_mm_s)
-        self._sock: socket.socket | None = None
-        self._send_lock = threading.Lock()
         self._command_lock = threading.Lock()
-        self._state_lock = threading.Condition()
         self._replies: dict = {}
         self._waiting: set = set()
-        self._alive = False
-        self._last_rx = 0.0
         self._next_seq = 1
         self._outstanding: dict = {}   # SequenceID -> ("path", index) | ("regular", k)
         self._feed: list = []          # instructions not yet sent: (kind, index, pose, speed, fine)
@@ -92,15 +88,13 @@ class RmiLink(RobotLink):
         self._path_length = 0
         self._path_index = 0
         self._fault = ""
-        self._threads: list = []
         self._regular_next = 0
-        self._stopping = threading.Event()
         self._hold_lock = threading.Lock()   # one hold sequence at a time (user or fault)
         self._fault_holding = False          # a fault hold is running or queued
 
-    # ------------------------------------------------------------ connection
-    def connect(self) -> None:
-        self.close()
+    # ------------------------------------------------------------ SocketLink hooks
+    def _open(self) -> socket.socket:
+        """FRC_Connect on the connect port, then the session port its reply names."""
         try:
             with socket.create_connection((self.host, self.port), timeout=self.timeout_s) as first:
                 first.sendall(encode_packet({"Communication": "FRC_Connect"}))
@@ -109,23 +103,9 @@ class RmiLink(RobotLink):
             if not (is_int(error_id) and error_id == 0 and is_int(port) and 0 < port < 65536):
                 raise CommandRejectedError(rmi_error_name(error_id if is_int(error_id) else -1),
                                            f"FRC_Connect refused: {str(reply)[:200]}")
-            self._sock = socket.create_connection((self.host, reply["PortNumber"]), timeout=self.timeout_s)
+            return socket.create_connection((self.host, reply["PortNumber"]), timeout=self.timeout_s)
         except (OSError, RmiProtocolError) as error:
             raise LinkLostError(f"cannot connect to RMI at {self.host}:{self.port}: {error}") from None
-        self._sock.settimeout(0.05)
-        self._stopping = threading.Event()
-        self._alive = True
-        self._last_rx = time.monotonic()
-        self._threads = [threading.Thread(target=self._reader, name="rmi-reader", daemon=True),
-                         threading.Thread(target=self._heartbeat, name="rmi-heartbeat", daemon=True)]
-        for thread in self._threads:
-            thread.start()
-        self._initialize()
-        self._command("FRC_SetUFrameUTool", UFrameNumber=self.uframe, UToolNumber=self.utool)
-        with self._state_lock:
-            self._state = RobotState.HELD  # RMI robot stands until this link commands motion
-            self._fault = ""
-            self._fault_holding = False
 
     def _read_one(self, sock: socket.socket) -> dict:
         framer = LineFramer(RMI_MAX_PACKET_BYTES)
@@ -139,97 +119,56 @@ class RmiLink(RobotLink):
                     return decode_packet(item.rstrip(b"\r"))
         raise LinkLostError("no FRC_Connect reply")
 
-    def close(self) -> None:
-        sock, self._sock = self._sock, None
-        was_alive, self._alive = self._alive, False
-        self._stopping.set()
-        if sock is not None:
-            if was_alive:
-                try:
-                    with self._send_lock:
-                        sock.sendall(encode_packet({"Communication": "FRC_Disconnect"}))
-                except OSError:
-                    pass
-            try:
-                sock.shutdown(socket.SHUT_RDWR)
-            except OSError:
-                pass
-            try:
-                sock.close()
-            except OSError:
-                pass
-        for thread in self._threads:
-            if thread is not threading.current_thread():
-                thread.join(timeout=1.0)
-        self._threads = []
-        with self._state_lock:
+    def _reset_session(self) -> None:
+        self._replies.clear()
+        self._waiting = set()
+
+    def _handshake(self) -> None:
+        self._initialize()
+        self._command("FRC_SetUFrameUTool", UFrameNumber=self.uframe, UToolNumber=self.utool)
+        with self._lock:
+            self._state = RobotState.HELD  # RMI robot stands until this link commands motion
+            self._fault = ""
+            self._fault_holding = False
+
+    def _goodbye(self) -> None:
+        with self._send_lock:
+            self._write(encode_packet({"Communication": "FRC_Disconnect"}))
+
+    def _latch_lost(self) -> None:
+        self._state = RobotState.DISCONNECTED
+        self._fault = "LINK_LOST"
+
+    def _closed(self) -> None:
+        with self._lock:
             self._state = RobotState.DISCONNECTED
             self._feed.clear()
             self._outstanding.clear()
-            self._state_lock.notify_all()
+            self._lock.notify_all()
 
-    def _lost(self, detail: str) -> None:
-        if not self._alive:
-            return
-        self._alive = False
-        self._stopping.set()
-        with self._state_lock:
-            self._state = RobotState.DISCONNECTED
-            self._fault = "LINK_LOST"
-            self._state_lock.notify_all()
-        self.events.put(RobotEvent(EventKind.FAULT, code="LINK_LOST", message=detail))
+    def _beat(self) -> None:
+        self._command("FRC_GetStatus")
+        self._pump()
+
+    def _frame(self, item) -> bool:
+        if isinstance(item, ProtocolError):
+            self.events.put(RobotEvent(EventKind.FAULT, code="PROTOCOL", message=str(item)))
+            return False
+        if not item.strip():
+            return False
         try:
-            self._sock.close()
-        except (OSError, AttributeError):
-            pass
+            packet = decode_packet(item.rstrip(b"\r"))
+        except RmiProtocolError as error:
+            self.events.put(RobotEvent(EventKind.FAULT, code="PROTOCOL", message=str(error)))
+            return False
+        self._dispatch(packet)
+        return True
 
     def _send(self, packet: dict) -> None:
-        if not self._alive or self._sock is None:
-            raise LinkLostError("RMI link is not connected")
-        try:
-            with self._send_lock:
-                self._sock.sendall(encode_packet(packet))
-        except OSError as error:
-            self._lost(f"send failed: {error}")
-            raise LinkLostError(f"RMI send failed: {error}") from None
+        with self._send_lock:
+            self._write(encode_packet(packet))
 
-    # ------------------------------------------------------------ background
-    def _reader(self) -> None:
-        try:
-            self._read_loop()
-        except Exception as error:  # noqa: BLE001 - a dead reader must not leave the heartbeat alive
-            self._lost(f"reader failed: {error!r}")
-
-    def _read_loop(self) -> None:
-        framer = LineFramer(RMI_MAX_PACKET_BYTES)
-        sock = self._sock
-        while self._alive:
-            try:
-                data = sock.recv(65536)
-            except socket.timeout:
-                if time.monotonic() - self._last_rx > self.silence_limit_s:
-                    self._lost(f"controller silent for more than {self.silence_limit_s:.2f} s")
-                continue
-            except OSError as error:
-                self._lost(f"receive failed: {error}")
-                return
-            if not data:
-                self._lost("controller closed the connection")
-                return
-            self._last_rx = time.monotonic()
-            for item in framer.feed(data):
-                if isinstance(item, ProtocolError):
-                    self.events.put(RobotEvent(EventKind.FAULT, code="PROTOCOL", message=str(item)))
-                    continue
-                if not item.strip():
-                    continue
-                try:
-                    packet = decode_packet(item.rstrip(b"\r"))
-                except RmiProtocolError as error:
-                    self.events.put(RobotEvent(EventKind.FAULT, code="PROTOCOL", message=str(error)))
-                    continue
-                self._dispatch(packet)
-
+    # ------------------------------------------------------------ packets
     def _dispatch(self, packet: dict) -> None:
         category, name = packet_kind(packet)
         if category == "Communication" and name == "FRC_SystemFault":
@@ -243,9 +182,9 @@ class RmiLink(RobotLink):
             self._instruction_done(packet)
             return
         key = name if name != "Unknown" else next(iter(self._waiting), "Unknown")
-        with self._state_lock:
+        with self._lock:
             self._replies[key] = packet
-            self._state_lock.notify_all()
+            self._lock.notify_all()
 
     def _instruction_done(self, packet: dict) -> None:
         seq = packet.get("SequenceID")
@@ -255,12 +194,12 @@ class RmiLink(RobotLink):
                                        message=f"instruction reply without integer SequenceID/ErrorID: {str(packet)[:120]}"))
             return
         if error_id != 0:
-            with self._state_lock:
+            with self._lock:
                 self._outstanding.pop(seq, None)
             self._fault_hold(rmi_error_name(error_id), f"instruction {seq} refused: {str(packet)[:160]}")
             return
         events = []
-        with self._state_lock:
+        with self._lock:
             origin = self._outstanding.pop(seq, None)
             if origin is not None and origin[0] == "path":
                 self._path_index = origin[1]
@@ -270,7 +209,7 @@ class RmiLink(RobotLink):
                     events.append(RobotEvent(EventKind.PATH_DONE, index=origin[1]))
             elif origin is not None and origin[0] == "regular":
                 self._regular_next = (origin[1] + 1) % len(self.regular_program)
-            self._state_lock.notify_all()
+            self._lock.notify_all()
         for event in events:
             self.events.put(event)
         self._pump()
@@ -283,14 +222,14 @@ class RmiLink(RobotLink):
         Faults arriving while one hold is pending (the later instructions of the same batch)
         are consequences of the first: latched, not held twice.
         """
-        with self._state_lock:
+        with self._lock:
             self._feed.clear()
             already = self._fault_holding
             self._fault_holding = True
             self._fault = self._fault or code
             if self._state in (RobotState.REGULAR, RobotState.PATH, RobotState.DONE, RobotState.HELD):
                 self._state = RobotState.HOLDING
-            self._state_lock.notify_all()
+            self._lock.notify_all()
         if already:
             return
         self.events.put(RobotEvent(EventKind.FAULT, code=code, message=detail))
@@ -307,39 +246,28 @@ class RmiLink(RobotLink):
             self._lost(f"fault hold failed: {error}")
             return
         finally:
-            with self._state_lock:
+            with self._lock:
                 self._fault_holding = False
-
-    def _heartbeat(self) -> None:
-        while not self._stopping.wait(self.heartbeat_s):
-            if not self._alive:
-                return
-            try:
-                self._command("FRC_GetStatus")
-                self._pump()
-            except RobotLinkError:
-                pass  # _lost() already reported it
-            except Exception as error:  # noqa: BLE001 - never leave a half-dead link behind
-                self._lost(f"heartbeat failed: {error!r}")
-                return
 
     # ------------------------------------------------------------ commands
     def _command(self, name: str, **fields) -> dict:
         with self._command_lock:
-            with self._state_lock:
+            with self._lock:
                 self._replies.pop(name, None)
                 self._waiting = {name}
             self._send({"Command": name, **fields})
             deadline = time.monotonic() + self.timeout_s
-            with self._state_lock:
+            with self._lock:
                 while name not in self._replies:
                     remaining = deadline - time.monotonic()
-                    if remaining <= 0 or not self._alive:
+                    if not self._alive:
                         self._waiting = set()
-                        if self._alive:
-                            self._lost(f"no reply to {name} within {self.timeout_s} s")
-                        raise LinkLostError(f"no reply to {name}")
-                    self._state_lock.wait(min(remaining, 0.05))
+                        raise self._down_error(f"waiting for the reply to {name}")
+                    if remaining <= 0:
+                        self._waiting = set()
+                        self._lost(f"no reply to {name} within {self.timeout_s} s")
+                        raise LinkLostError(f"no reply to {name} within {self.timeout_s} s")
+                    self._lock.wait(min(remaining, 0.05))
                 reply = self._replies.pop(name)
                 self._waiting = set()
         error_id = reply.get("ErrorID")
@@ -351,7 +279,7 @@ class RmiLink(RobotLink):
 
     def _initialize(self) -> None:
         self._command("FRC_Initialize")
-        with self._state_lock:
+        with self._lock:
             self._next_seq = 1
             self._outstanding.clear()
             self._feed.clear()
@@ -359,7 +287,7 @@ class RmiLink(RobotLink):
     def _pump(self) -> None:
         """Send queued instructions while fewer than 8 are outstanding."""
         while True:
-            with self._state_lock:
+            with self._lock:
                 if not self._alive or not self._feed or len(self._outstanding) >= RMI_MAX_OUTSTANDING:
                     return
                 kind, index, pose, speed, fine = self._feed.pop(0)
@@ -384,7 +312,7 @@ class RmiLink(RobotLink):
             raise RobotLinkError(f"bad FRC_ReadCartesianPosition reply: {error}") from None
 
     def hold(self, timeout_s: float = 5.0) -> np.ndarray:
-        with self._state_lock:
+        with self._lock:
             self._feed.clear()
             if self._state in (RobotState.REGULAR, RobotState.PATH):
                 self._state = RobotState.HOLDING
@@ -393,9 +321,9 @@ class RmiLink(RobotLink):
     def _hold_and_report(self, timeout_s: float) -> np.ndarray:
         with self._hold_lock:
             pose = self._hold_sequence(timeout_s)
-            with self._state_lock:
+            with self._lock:
                 self._state = RobotState.HELD
-                self._state_lock.notify_all()
+                self._lock.notify_all()
             self.events.put(RobotEvent(EventKind.HELD, pose=pose))
         return pose
 
@@ -418,7 +346,7 @@ class RmiLink(RobotLink):
 
     def send_path(self, poses, speed_mm_s: float) -> None:
         path = validate_path(poses, speed_mm_s)
-        with self._state_lock:
+        with self._lock:
             if self._state not in (RobotState.HELD, RobotState.DONE):
                 raise CommandRejectedError("STATE", f"send_path needs a held robot, state is {self._state.value}")
             self._path_length, self._path_index = len(path), 0
@@ -429,7 +357,7 @@ class RmiLink(RobotLink):
     def resume_regular(self) -> None:
         if self.regular_program is None:
             raise CommandRejectedError("STATE", "RmiLink has no regular_program to resume")
-        with self._state_lock:
+        with self._lock:
             if self._state not in (RobotState.HELD, RobotState.DONE):
                 raise CommandRejectedError("STATE", f"resume needs a standing robot, state is {self._state.value}")
             if self._outstanding:
@@ -444,5 +372,5 @@ class RmiLink(RobotLink):
     def status(self) -> RobotStatus:
         if self._alive:
             self._command("FRC_GetStatus")
-        with self._state_lock:
+        with self._lock:
             return RobotStatus(self._state, self._alive, self._path_index, self._path_length, self._fault)

@@ -4,6 +4,10 @@
 - :mod:`assys.sim.scene`: what is in the cell (obstacle, clutter, occluder, arm) and its motion.
 - :mod:`assys.sim.renderer`: the camera images (textured floor, shading, lens, noise, JPEG).
 - :mod:`assys.sim.ground_truth`: exact corners, projections and visibility.
+- issue 12: :mod:`~assys.sim.shapes` (cylinders, prisms, capsules, obstacles of them),
+  :mod:`~assys.sim.materials`, :mod:`~assys.sim.floors`, :mod:`~assys.sim.lighting` (lamps,
+  shadows, exposure), :mod:`~assys.sim.raytrace` (the ray caster such scenes are drawn with),
+  :mod:`~assys.sim.scenarios_perception` (the acceptance suites' scenes), :mod:`~assys.sim.gallery`.
 
 :class:`SimulatedCell` ties them together for the common case.
 """

@@ -167,8 +167,35 @@ class FloorShadow:
     occlusion: np.ndarray = field(repr=False)
 
 
+_RING = np.exp(1j * np.linspace(0.0, 2.0 * np.pi, 24, endpoint=False))
+
+
+def _silhouette_points(capsule: tuple, samples: np.ndarray) -> np.ndarray:
+    """(S, 48, 3) points whose hull, seen from each light sample, circumscribes the capsule's
+    outline: per end sphere its contact circle with the tangent cone from the light (the
+    sphere's shadow outline is that circle's projection), as a circumscribed 24-gon."""
+    p0, p1, r = capsule
+    out = []
+    for c in (p0, p1):
+        v = c[None, :] - samples  # (S, 3) light -> centre
+        d = np.linalg.norm(v, axis=1, keepdims=True)
+        u = v / d
+        ref = np.where(np.abs(u[:, 2:3]) < 0.9, [[0.0, 0.0, 1.0]], [[1.0, 0.0, 0.0]])
+        e1 = np.cross(u, ref)
+        e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+        e2 = np.cross(u, e1)
+        ratio = np.minimum(r / d, 0.999)
+        centre = c[None, :] - u * (r * ratio)
+        rho = r * np.sqrt(1.0 - ratio ** 2) / np.cos(np.pi / len(_RING))
+        ring = (centre[:, None, :] + rho[:, None, :] * (_RING.real[None, :, None] * e1[:, None, :]
+                                                        + _RING.imag[None, :, None] * e2[:, None, :]))
+        out.append(ring)
+    return np.concatenate(out, axis=1)
+
+
 def floor_shadow(light: Light, hulls: list, extent_mm) -> FloorShadow | None:
-    """Rasterised floor shadow of the solids (each given by its hull points (M, 3)) for one light,
+    """Rasterised floor shadow of the solids (each given by its hull points (M, 3), or a capsule
+    as ``(p0 (3,), p1 (3,), radius)``) for one light,
     clipped to the floor ``extent_mm = (x_min, y_min, x_max, y_max)``; None when nothing falls
     on it."""
     if not hulls:
@@ -180,9 +207,10 @@ def floor_shadow(light: Light, hulls: list, extent_mm) -> FloorShadow | None:
     # all samples of a solid at once: (S, M, 2)
     per_solid = []
     for h in hulls:
-        z = np.minimum(h[:, 2], samples[:, 2:3] - 20.0)  # (S, M): a point at the light's height throws to infinity
+        pts = _silhouette_points(h, samples) if isinstance(h, tuple) else np.broadcast_to(h, (len(samples),) + h.shape)
+        z = np.minimum(pts[..., 2], samples[:, 2:3] - 20.0)  # (S, M): a point at the light's height throws to infinity
         scale = samples[:, 2:3] / (samples[:, 2:3] - z)
-        per_solid.append(samples[:, None, :2] + (h[None, :, :2] - samples[:, None, :2]) * scale[..., None])
+        per_solid.append(samples[:, None, :2] + (pts[..., :2] - samples[:, None, :2]) * scale[..., None])
     lo_s = np.min([ps.min(axis=1) for ps in per_solid], axis=0)  # (S, 2) per-sample bounds
     hi_s = np.max([ps.max(axis=1) for ps in per_solid], axis=0)
     x_min, y_min, x_max, y_max = extent_mm

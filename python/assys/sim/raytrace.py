@@ -198,5 +198,7 @@ def shade(items: list[Item], origin: np.ndarray, dirs: np.ndarray, t: np.ndarray
 
 
 def hulls_for_shadows(items: list[Item]) -> list[np.ndarray]:
-    """Hull point sets of every solid (the arm too: its shadow is real)."""
-    return [hull_points(it.prim) for it in items]
+    """Hull point sets of every solid (the arm too: its shadow is real); capsules as
+    ``(p0, p1, radius)``, whose outline :func:`lighting.floor_shadow` finds per light sample."""
+    return [(it.prim.p0_mm, it.prim.p1_mm, it.prim.radius_mm) if isinstance(it.prim, Capsule) else hull_points(it.prim)
+            for it in items]

@@ -69,6 +69,24 @@ Quat quatMul(const Quat& a, const Quat& b) {
 
 const Quat kToolDown = {0.0, 1.0, 0.0, 0.0};  // W = 180: tool z points straight down
 
+// Soundness of one motion (q1 = Rot(w, angle) q0) against dense sampling: an accepted motion has
+// no violating sample, a motion with a violating sample is rejected. Counts the outcomes.
+void checkAgainstSampling(const assys::ClearanceModel& m, const Vec3& p0, const Quat& q0, const Vec3& p1,
+                          const Vec3& w, double angle, int trial, int& accepted, int& rejected) {
+  const Quat q1 = quatMul(axisAngle(w, angle), q0);
+  const auto r = angle == 0.0 ? m.motionIsClear(p0, q0, p1, q0) : m.motionIsClear(p0, q0, p1, q1);
+  const double sampled = sampledMotionSlack(m, p0, q0, p1, w, angle, 2000);
+  if (r.clear) {
+    ++accepted;
+    EXPECT_GE(sampled, -1e-9) << trial;
+  } else {
+    ++rejected;
+  }
+  if (sampled < 0.0) {
+    EXPECT_FALSE(r.clear) << trial;
+  }
+}
+
 assys::ClearanceModel oneBoxModel(double yaw_deg = 30.0) {
   return assys::ClearanceModel({assys::makeZBox({900.0, 0.0, 200.0}, {200.0, 300.0, 400.0}, yaw_deg)},
                                assys::CapsuleTool{150.0, 25.0}, 20.0, assys::CellWorkspace{});
@@ -180,18 +198,7 @@ TEST(MotionIsClear, SoundAgainstDenseSamplingOfRandomTurningMotions) {
     w = {w[0] / wn, w[1] / wn, w[2] / wn};
     const double a = angle(rng);
     const Quat q0 = quatMul(axisAngle({unit(rng), unit(rng), 0.0}, 0.3 * unit(rng)), kToolDown);
-    const Quat q1 = quatMul(axisAngle(w, a), q0);
-    const auto r = m.motionIsClear(p0, q0, p1, q1);
-    const double sampled = sampledMotionSlack(m, p0, q0, p1, w, a, 2000);
-    if (r.clear) {
-      ++accepted;
-      EXPECT_GE(sampled, -1e-9) << trial;
-    } else {
-      ++rejected;
-    }
-    if (sampled < 0.0) {
-      EXPECT_FALSE(r.clear) << trial;
-    }
+    checkAgainstSampling(m, p0, q0, p1, w, a, trial, accepted, rejected);
   }
   // the test must exercise both outcomes
   EXPECT_GT(accepted, 50);
@@ -207,17 +214,7 @@ TEST(MotionIsClear, SoundAgainstDenseSamplingOfRandomTranslations) {
     const Vec3 p0 = {x(rng), y(rng), z(rng)};
     const Vec3 p1 = {p0[0] + 120.0 * unit(rng), p0[1] + 120.0 * unit(rng), p0[2] + 120.0 * unit(rng)};
     const Quat q = quatMul(axisAngle({unit(rng), unit(rng), 0.0}, 0.5 * unit(rng)), kToolDown);
-    const auto r = m.motionIsClear(p0, q, p1, q);
-    const double sampled = sampledMotionSlack(m, p0, q, p1, {0.0, 0.0, 1.0}, 0.0, 2000);
-    if (r.clear) {
-      ++accepted;
-      EXPECT_GE(sampled, -1e-9) << trial;
-    } else {
-      ++rejected;
-    }
-    if (sampled < 0.0) {
-      EXPECT_FALSE(r.clear) << trial;
-    }
+    checkAgainstSampling(m, p0, q, p1, {0.0, 0.0, 1.0}, 0.0, trial, accepted, rejected);
   }
   EXPECT_GT(accepted, 50);
   EXPECT_GT(rejected, 50);

@@ -15,7 +15,7 @@ from pathlib import Path
 from .config import CellConfig, ConfigError, ConfigWatcher, load_cell_config
 from .console import follow, print_timings
 
-__all__ = ["build_supervisor", "register"]
+__all__ = ["build_link", "build_supervisor", "register"]
 
 
 def register(subparsers) -> None:

@@ -50,11 +50,16 @@ class FaultInjection:
         Ignore everything received and send nothing (a pulled cable: no FIN, no RST).
     garbage_before_reply : bool
         Send a line of garbage before every reply.
+    garbage_only : bool
+        Send a line of garbage instead of every reply and event: the controller keeps talking
+        (printable bytes, newline-terminated) but sends no valid message, while it still
+        reads and executes what the PC sends.
     """
 
     reply_delay_s: float = 0.0
     blackhole: bool = False
     garbage_before_reply: bool = False
+    garbage_only: bool = False
 
 
 class _Session:
@@ -103,7 +108,7 @@ class _ProtocolServer(ArmServer):
 
     MAX_LINE = MAX_LINE_BYTES
     RECV_BYTES = 4096
-    GARBAGE = b"#%garbage\x01\n"
+    GARBAGE = b"#% garbage, not a message\n"  # printable, newline-ended, no sequence number
 
     def __init__(self, arm: VirtualArm, faults: FaultInjection):
         self.arm = arm
@@ -151,7 +156,7 @@ class _ProtocolServer(ArmServer):
                 time.sleep(self.faults.reply_delay_s)
             if self.faults.garbage_before_reply:
                 session.send(self.GARBAGE)
-        session.send(data)
+        session.send(self.GARBAGE if self.faults.garbage_only else data)
 
     def drop(self) -> None:
         if self.session is not None:

@@ -182,3 +182,22 @@ def test_legacy_box_through_the_ray_caster_matches_the_polygon_renderer(rig):
         d = np.abs(a - b).max(axis=2)
         assert np.mean(d > 2) < 0.002  # only anti-aliased rim pixels differ
         assert np.abs(a.astype(float).sum() - b.astype(float).sum()) / a.sum() < 1e-3
+
+
+def test_new_solids_hide_corners_in_the_corner_truth(rig):
+    """A person standing between a camera and a box corner hides it there (GroundTruth.visible),
+    and the picture agrees: that corner's pixel shows the person."""
+    from assys.sim import ground_truth
+
+    box = Box.on_floor(900, 0, (300, 300, 300), 0.0)
+    cam = rig["cam2"]
+    corner = box.top_corners()[1]
+    p = corner + 0.45 * (cam.center_world - corner)  # a point on the ray, above the box
+    blocker = cylinder_obstacle(p[0], p[1], 80, p[2] + 200, flat(DARK_BGR))
+    scene = CellScene(obstacle=box, obstacles=(blocker,))
+    gt = ground_truth(scene, rig.cameras)
+    assert not gt.top_visible[1, 1]
+    assert gt.top_visible[0, 1] or gt.top_visible[2, 1]
+    truth = Renderer(rig.cameras, CLEAN, seed=1).view_truth(scene, 1)
+    u, v = np.round(gt.top_pixels[1, 1]).astype(int)
+    assert truth.object_index[v, u] == 1  # the cylinder (object 0 is the box)

@@ -223,7 +223,14 @@ class Renderer:
     def _geometry(self, index: int) -> "_CameraRays":
         g = self._rt.geometry.get(index)
         if g is None:
-            g = _CameraRays.build(self.cameras[index])
+            cam = self.cameras[index]
+            key = (cam.K.tobytes(), cam.dist.tobytes(), cam.R.tobytes(), cam.t.tobytes(), cam.image_size)
+            g = _RAY_TABLES.get(key)
+            if g is None:  # shared by every renderer of the same camera: building one takes ~0.3 s
+                g = _CameraRays.build(cam)
+                if len(_RAY_TABLES) >= 6:
+                    _RAY_TABLES.pop(next(iter(_RAY_TABLES)))
+                _RAY_TABLES[key] = g
             self._rt.geometry[index] = g
         return g
 
@@ -529,6 +536,9 @@ class ViewTruth:
         return self.category != 0
 
 
+_RAY_TABLES: dict = {}  # camera parameters -> _CameraRays (read-only arrays)
+
+
 class _RayTracerCache:
     def __init__(self):
         self.geometry: dict = {}
@@ -591,8 +601,11 @@ class _CameraRays:
         hits = _floor_hits(origin, rays)
         hu, hv = np.gradient(hits, axis=1), np.gradient(hits, axis=0)
         footprint = np.sqrt(np.linalg.norm(hu, axis=2) * np.linalg.norm(hv, axis=2)).astype(np.float32)
-        return cls(origin, rays.astype(np.float32), ru.astype(np.float32), rv.astype(np.float32), hits, footprint,
-                   hu.astype(np.float32), hv.astype(np.float32))
+        arrays = [rays.astype(np.float32), ru.astype(np.float32), rv.astype(np.float32), hits, footprint,
+                  hu.astype(np.float32), hv.astype(np.float32)]
+        for a in arrays:
+            a.setflags(write=False)
+        return cls(origin, *arrays)
 
 
 def _projected_rect(cam: Camera, lo: np.ndarray, hi: np.ndarray, w: int, h: int):

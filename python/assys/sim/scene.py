@@ -99,17 +99,25 @@ class CellScene:
         return replace(self, obstacle=None, obstacles=(), arm=())
 
     def exposure_for(self, view: int):
+        """The Exposure of view ``view`` (None: nominal)."""
         e = self.exposure
         if e is None or not isinstance(e, (tuple, list)):
             return e
+        if view >= len(e):
+            raise ValueError(f"scene.exposure has {len(e)} entries, but view {view} was asked for (one per view)")
         return e[view]
 
     def jitter_for(self, view: int) -> tuple[float, float]:
+        """The image-plane shift (du, dv) px of view ``view``."""
         if self.jitter_px is None:
             return (0.0, 0.0)
         j = np.asarray(self.jitter_px, dtype=float)
         if j.ndim == 2:
+            if view >= len(j) or j.shape[1] != 2:
+                raise ValueError(f"scene.jitter_px must be (2,) or (n_views, 2), got shape {j.shape} for view {view}")
             j = j[view]
+        if j.shape != (2,) or not np.all(np.isfinite(j)):
+            raise ValueError(f"scene.jitter_px must be (2,) or (n_views, 2) finite px, got {self.jitter_px!r}")
         return float(j[0]), float(j[1])
 
     def with_obstacle(self, obstacle: Box | None) -> "CellScene":

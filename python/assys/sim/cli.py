@@ -146,19 +146,17 @@ def _poses(text: str):
     """A regular program from JSON text or a JSON file: a list of [x, y, z, W, P, R] (mm, deg)."""
     import json
 
-    import numpy as np
+    from ..config_tables import check_poses
 
     source = text
     if not text.lstrip().startswith("["):
         with open(text, encoding="utf-8") as handle:
             source = handle.read()
     try:
-        poses = np.asarray(json.loads(source), dtype=float)
-    except (json.JSONDecodeError, TypeError, ValueError) as error:
+        poses = json.loads(source)
+    except json.JSONDecodeError as error:
         raise argparse.ArgumentTypeError(f"program must be a JSON list of [x, y, z, W, P, R]: {error}") from None
-    if poses.ndim != 2 or poses.shape[1] != 6:
-        raise argparse.ArgumentTypeError(f"program must have shape (K, 6), got {poses.shape}")
-    return poses
+    return check_poses(poses, "program", argparse.ArgumentTypeError)
 
 
 def _tool(text: str):

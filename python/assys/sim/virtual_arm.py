@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 
+from ..config_tables import check_poses
 from ..robot.kinematics import ArmKinematics, UnreachableError
 from ..robot.link import RobotState
 from ..transforms import interpolate_pose, matrix_from_pose
@@ -115,9 +116,7 @@ class VirtualArm:
                  workspace_max_mm=(1500.0, 1500.0, 1800.0), accel_mm_s2: float = 2000.0,
                  hold_decel_mm_s2: float = 5000.0, max_speed_mm_s: float = 2000.0, tick_s: float = 0.008):
         self.kinematics = kinematics or ArmKinematics()
-        program = np.asarray(regular_program, dtype=float)
-        if program.ndim != 2 or program.shape[1] != 6 or len(program) < 1 or not np.all(np.isfinite(program)):
-            raise ValueError(f"regular_program must be finite poses of shape (K, 6), K >= 1, got {program.shape}")
+        program = check_poses(regular_program, "regular_program")
         self.workspace_min_mm = np.asarray(workspace_min_mm, dtype=float).reshape(3)
         self.workspace_max_mm = np.asarray(workspace_max_mm, dtype=float).reshape(3)
         for pose in program:

@@ -112,38 +112,35 @@ def _visibility(items: list[Item], points: np.ndarray, normals: np.ndarray, own:
     """Fraction (N,) of the light's sample points each surface point sees unblocked by other items."""
     vis = np.zeros(len(points))
     start = points + 0.5 * normals
-    receivers = np.unique(own)
+    centres = np.array([it.centre for it in items])
+    radii = np.array([it.radius for it in items])
     for L in light_points:
         d = L - start
         dist = np.linalg.norm(d, axis=1)
         u = d / dist[:, None]
+        # pairs (receiver r, caster k) whose bounding spheres can meet on the way to the light:
+        # the caster's sphere comes within both radii of the segment receiver centre -> light
+        axis = L - centres  # (n, 3) per receiver
+        axis_len = np.linalg.norm(axis, axis=1)
+        axis_u = axis / np.maximum(axis_len, 1e-9)[:, None]
+        w = centres[None, :, :] - centres[:, None, :]  # (r, k, 3)
+        s_par = np.clip(np.einsum("rkj,rj->rk", w, axis_u), 0.0, axis_len[:, None])
+        gap = np.linalg.norm(w - s_par[..., None] * axis_u[:, None, :], axis=2)
+        pair = gap <= radii[None, :] + radii[:, None]
+        np.fill_diagonal(pair, False)  # a convex part does not shadow itself beyond n . l <= 0
         blocked = np.zeros(len(points), bool)
-        for r in receivers:
-            rec = items[r]
-            pts_r = np.flatnonzero(own == r)
-            # Casters whose bounding sphere comes near the light cone of the receiver's sphere.
-            axis = L - rec.centre
-            axis_len = float(np.linalg.norm(axis))
-            axis_u = axis / max(axis_len, 1e-9)
-            for k, it in enumerate(items):
-                if k == r:
-                    continue  # a convex part does not shadow itself beyond n . l <= 0
-                w = it.centre - rec.centre
-                s = min(max(float(w @ axis_u), 0.0), axis_len)
-                if np.linalg.norm(w - s * axis_u) > it.radius + rec.radius:
-                    continue
-                sel = pts_r[~blocked[pts_r]]
-                if len(sel) == 0:
-                    break
-                w = it.centre - start[sel]
-                sp = np.clip(np.einsum("ij,ij->i", w, u[sel]), 0.0, dist[sel])
-                q = w - sp[:, None] * u[sel]
-                near = np.einsum("ij,ij->i", q, q) <= it.radius ** 2
-                if not near.any():
-                    continue
-                idx = sel[near]
-                t, _ = intersect(it.prim, start[idx], u[idx], t_max=dist[idx])
-                blocked[idx[np.isfinite(t)]] = True
+        for k, it in enumerate(items):
+            cand = np.flatnonzero(pair[own, k] & ~blocked)
+            if len(cand) == 0:
+                continue
+            wk = it.centre - start[cand]
+            sp = np.clip(np.einsum("ij,ij->i", wk, u[cand]), 0.0, dist[cand])
+            q = wk - sp[:, None] * u[cand]
+            idx = cand[np.einsum("ij,ij->i", q, q) <= it.radius ** 2]
+            if len(idx) == 0:
+                continue
+            t, _ = intersect(it.prim, start[idx], u[idx], t_max=dist[idx])
+            blocked[idx[np.isfinite(t)]] = True
         vis += ~blocked
     return vis / len(light_points)
 

@@ -1,7 +1,7 @@
 """The running system: the supervisor's state machine and its timings.
 
-- :mod:`.core`: :class:`Supervisor` (the loop, fail-safe rules, snapshot for the dashboard)
-  and :class:`SupervisorConfig`.
+- :mod:`.core`: :class:`Supervisor` (the loop, fail-safe rules, snapshot for the dashboard).
+- :mod:`.config`: :class:`SupervisorConfig`, the loop and safety settings.
 - :mod:`.states`: the states, the allowed transitions and the JSON-lines event log.
 - :mod:`.timings`: per-cycle timings and the chapter's Table 1 / Table 2 rows.
 - :mod:`.regular_program`: the regular program's heading point and blocked legs.
@@ -9,7 +9,8 @@
 See docs/supervisor.md.
 """
 
-from .core import Supervisor, SupervisorConfig
+from .config import SupervisorConfig
+from .core import Supervisor
 from .states import ALLOWED, EventLog, State
 from .timings import TABLE_ROWS, Timings
 

@@ -1,10 +1,11 @@
 """The supervisor: the loop that owns the cell, from camera sets to robot commands.
 
-Owns :class:`Supervisor` and :class:`SupervisorConfig`. One thread takes every synchronised
-picture set, keeps the arm out of it (:mod:`assys.perception.arm_mask`), watches it, and runs the state
-machine of :mod:`.states`: MONITORING -> OBSTACLE (hold) -> RECONSTRUCT -> PLAN -> AVOID ->
-RESUME, and FAULT on anything unexpected. Data flows one way (cameras -> perception ->
-avoidance -> robot); the supervisor is the only place that knows them all.
+Owns :class:`Supervisor` (its settings: :class:`~assys.supervisor.config.SupervisorConfig`).
+One thread takes every synchronised picture set, keeps the arm out of it
+(:mod:`assys.perception.arm_mask`), watches it, and runs the state machine of :mod:`.states`:
+MONITORING -> OBSTACLE (hold) -> RECONSTRUCT -> PLAN -> AVOID -> RESUME, and FAULT on anything
+unexpected. Data flows one way (cameras -> perception -> avoidance -> robot); the supervisor is
+the only place that knows them all.
 
 Every field of the loop has one writer, the loop thread: hold and reset requests from other
 threads (the dashboard) go through a queue the loop drains (between the slices of its wait for
@@ -28,7 +29,7 @@ import queue
 import threading
 import time
 import traceback
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -36,79 +37,17 @@ import numpy as np
 
 from ..avoidance import AvoidanceConfig, Tool, plan_avoidance
 from ..box import Box
-from ..config_tables import check_fields, check_known_keys, dataclass_keys
 from ..perception import ObstacleDetector, PerceptionConfig
 from ..perception.arm_mask import ArmEraser, box_meets_arm
 from ..perception.overlay import draw_view, encode_jpeg
 from ..robot.kinematics import ArmKinematics, UnreachableError
 from ..robot.link import EventKind, LinkLostError, RobotLinkError, RobotState
 from .regular_program import RegularProgram
+from .config import SupervisorConfig
 from .states import ALLOWED, EventLog, IllegalTransition, State
 from .timings import Timings
 
-__all__ = ["Supervisor", "SupervisorConfig"]
-
-
-@dataclass(frozen=True)
-class SupervisorConfig:
-    """Loop and safety settings (seconds, mm, pixels).
-
-    Parameters
-    ----------
-    frame_timeout_s : float
-        No new synchronised set for this long -> FAULT. About 1.5 frame periods, so that one
-        missing set (and no more) is tolerated.
-    startup_timeout_s : float
-        Cameras and the background model must be ready within this after :meth:`Supervisor.start`.
-    clear_frames : int
-        Consecutive sets with nothing in view before the cell counts as clear again.
-    reconstruct_attempts : int
-        Still sets tried in a row before a failed reconstruction is a FAULT.
-    uncertainty_factor : float
-        The avoidance clearance grows by this multiple of the box's ``uncertainty_mm``.
-    avoid_speed_mm_s : float
-        TCP speed of the alternative path, mm/s.
-    hold_timeout_s : float
-        A hold that has not stopped the robot within this is a failed hold.
-    erase_margin_px : float
-        Pixels added around the projected arm capsules before they are erased.
-    ignore_px : tuple of (x, y, w, h)
-        Image regions never watched (a camera's text overlay), px.
-    leg_check_step_mm : float
-        Sampling of the regular program's legs when checking them against a known box, mm.
-    """
-
-    frame_timeout_s: float = 0.15
-    startup_timeout_s: float = 15.0
-    clear_frames: int = 5
-    reconstruct_attempts: int = 3
-    uncertainty_factor: float = 3.0
-    avoid_speed_mm_s: float = 250.0
-    hold_timeout_s: float = 3.0
-    erase_margin_px: float = 12.0
-    ignore_px: tuple = ()
-    leg_check_step_mm: float = 10.0
-
-    def __post_init__(self):
-        check_fields(self, positive=("frame_timeout_s", "startup_timeout_s", "avoid_speed_mm_s", "hold_timeout_s",
-                                     "leg_check_step_mm"),
-                     non_negative=("uncertainty_factor", "erase_margin_px"),
-                     integers=("clear_frames", "reconstruct_attempts"))
-        regions = []
-        for region in self.ignore_px:
-            if len(region) != 4 or not all(isinstance(v, (int, float)) for v in region) or region[2] <= 0 or region[3] <= 0:
-                raise ValueError(f"ignore_px entries must be [x, y, w, h] with w, h > 0, got {region!r}")
-            regions.append(tuple(float(v) for v in region))
-        object.__setattr__(self, "ignore_px", tuple(regions))
-
-    @classmethod
-    def from_dict(cls, values: dict, where: str = "supervisor") -> "SupervisorConfig":
-        """Build from a mapping (a TOML table); unknown keys and bad values name the key."""
-        check_known_keys(values, dataclass_keys(cls), where)
-        try:
-            return cls(**{k: (tuple(tuple(r) for r in v) if k == "ignore_px" else v) for k, v in values.items()})
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"[{where}] {exc}") from None
+__all__ = ["Supervisor"]
 
 
 def _finite_list(values) -> list:

@@ -437,15 +437,25 @@ class _RmiServer(_ProtocolServer):
         finally:
             sock.close()
 
-    def _connect_reply(self, item):
+    @staticmethod
+    def _decode(item):
+        """One framed line as ``(packet, None)``; ``(None, RmiProtocolError)`` for a framing or
+        packet error; ``(None, None)`` for a blank line."""
         if isinstance(item, ProtocolError):
-            return {"Command": "Unknown", "ErrorID": rmi_error_id("INVALID_PACKET")}
+            return None, RmiProtocolError("INVALID_PACKET", str(item))
         if not item.strip():
-            return None
+            return None, None
         try:
-            packet = decode_packet(item.rstrip(b"\r"))
+            return decode_packet(item.rstrip(b"\r")), None
         except RmiProtocolError as error:
+            return None, error
+
+    def _connect_reply(self, item):
+        packet, error = self._decode(item)
+        if error is not None:
             return {"Command": "Unknown", "ErrorID": rmi_error_id(error.error)}
+        if packet is None:
+            return None
         if packet.get("Communication") == "FRC_Connect":
             return {"Communication": "FRC_Connect", "ErrorID": 0, "PortNumber": self.session_port,
                     "MajorVersion": 1, "MinorVersion": 0}
@@ -466,17 +476,14 @@ class _RmiServer(_ProtocolServer):
         to the instruction worker (:meth:`worker`), which checks them off this thread and
         answers a refused one at once and an accepted one when the robot reaches it.
         """
-        if isinstance(item, ProtocolError):
-            return {"Command": "Unknown", "ErrorID": rmi_error_id("INVALID_PACKET")}
-        if not item.strip():
-            return None
-        try:
-            packet = decode_packet(item.rstrip(b"\r"))
-            category, name = packet_kind(packet)
-        except RmiProtocolError as error:
+        packet, error = self._decode(item)
+        if error is not None:
             with self.arm.lock:
                 self.last_error = str(error)[:120]
             return {"Command": "Unknown", "ErrorID": rmi_error_id(error.error)}
+        if packet is None:
+            return None
+        category, name = packet_kind(packet)
         session.last_rx = time.monotonic()  # the watchdog counts valid packets only
         try:
             with self.arm.lock:
@@ -692,23 +699,13 @@ class VirtualController:
         ASSYS/1 port (0 = ephemeral). None disables the assys server.
     rmi_port : int
         RMI connect port (0 = ephemeral); the session port is the next free one. None disables RMI.
-    regular_program : array-like, shape (K, 6)
-        TCP poses (mm, deg) cycled by the regular program, K >= 1.
-    regular_speed_mm_s : float
-        TCP speed of the regular program, mm/s.
-    kinematics : ArmKinematics, optional
-        Arm and tool (default 100 mm tool along the flange z).
-    workspace_min_mm, workspace_max_mm : array-like, shape (3,)
-        Box (world frame, mm) every commanded target must lie in.
+    regular_program, regular_speed_mm_s, kinematics, workspace_min_mm, workspace_max_mm
+        The simulated arm's, as :class:`~assys.sim.virtual_arm.VirtualArm` takes them.
     heartbeat_timeout_s : float
         The robot is held when a connected PC sends nothing valid for this long (ASSYS/1;
         RMI allows four times this, at least 1.2 s, then sends ``FRC_Terminate``).
-    accel_mm_s2, hold_decel_mm_s2 : float
-        Acceleration of moves and deceleration of a hold, mm/s^2.
-    max_speed_mm_s : float
-        Highest accepted TCP speed, mm/s.
-    tick_s : float
-        Motion interpolation period, s.
+    accel_mm_s2, hold_decel_mm_s2, max_speed_mm_s, tick_s
+        The simulated arm's, as :class:`~assys.sim.virtual_arm.VirtualArm` takes them.
     start_running : bool
         Start the regular program at :meth:`start` instead of waiting for a RESUME.
     faults : FaultInjection, optional

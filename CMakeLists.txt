@@ -42,6 +42,7 @@ target_include_directories(assys_core PUBLIC ${PROJECT_SOURCE_DIR}/cpp/include)
 target_link_libraries(assys_core PUBLIC ${OpenCV_LIBS} Eigen3::Eigen PRIVATE assys_warnings)
 set_target_properties(assys_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_compile_options(assys_core PRIVATE -O3)
+set_source_files_properties(${PROJECT_SOURCE_DIR}/cpp/src/change_detection.cpp PROPERTIES COMPILE_OPTIONS -fno-trapping-math)  # float compares vectorise
 # the clearance certificate reproduces the Python arithmetic bit for bit: no FMA contraction
 set_source_files_properties(${PROJECT_SOURCE_DIR}/cpp/src/clearance.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 

@@ -9,6 +9,8 @@ void register_triangulation(py::module_& m);
 void register_corners(py::module_& m);
 void register_matching(py::module_& m);
 void register_clearance(py::module_& m);
+void register_change_detection(py::module_& m);
+void register_occupancy(py::module_& m);
 
 PYBIND11_MODULE(_core, m) {
   m.doc() = "assys C++ core: camera model, epipolar geometry, triangulation, CSS corners, matching";
@@ -19,4 +21,6 @@ PYBIND11_MODULE(_core, m) {
   register_corners(m);
   register_matching(m);
   register_clearance(m);
+  register_change_detection(m);
+  register_occupancy(m);
 }

@@ -183,7 +183,7 @@ def test_model_rejects_what_is_not_a_scene():
     box = Box.on_floor(900, 0, (200, 300, 400))
     with pytest.raises(ValueError, match=r"boxes\[1\] must be an assys.Box"):
         ClearanceModel([box, (900, 0, 200)], Tool(), 20.0, Workspace())
-    with pytest.raises(ValueError, match="clearance_mm must be finite and >= 0"):
+    with pytest.raises(ValueError, match="clearance_mm must be a number >= 0"):
         ClearanceModel([box], Tool(), -1.0, Workspace())
     with pytest.raises(ValueError, match="tool must be a Tool"):
         ClearanceModel([box], None, 20.0, Workspace())

@@ -30,7 +30,6 @@ one pose module); poses at the API are TCP points ``(x, y, z)`` (world mm) and q
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import List, Sequence, Tuple
 
@@ -193,12 +192,7 @@ class ClearanceModel(_core.ClearanceModel):
             raise ValueError(f"tool must be a Tool, got {type(tool).__name__}")
         if not isinstance(workspace, Workspace):
             raise ValueError(f"workspace must be a Workspace, got {type(workspace).__name__}")
-        try:
-            margin = float(clearance_mm)
-        except (TypeError, ValueError):
-            raise ValueError(f"clearance_mm must be a number, got {clearance_mm!r}") from None
-        if not (math.isfinite(margin) and margin >= 0.0):
-            raise ValueError(f"clearance_mm must be finite and >= 0, got {clearance_mm!r}")
+        margin = check_non_negative(clearance_mm, "clearance_mm")
         ws = workspace
         super().__init__([(b._frame[:3], tuple(float(v) for v in b.size_mm), b.yaw_deg) for b in boxes],
                          tool.length_mm, tool.radius_mm, margin, ws.floor_z_mm, ws.floor_clearance_mm,

@@ -18,6 +18,7 @@ from .box import Box
 from .corners import CssParams, detect_corners
 from .geometry import Camera, CameraRig, TriangulationResult, fundamental_matrix, triangulate
 from .matching import ViewMatcher, match_views
+from .occupancy import Occupancy
 from .perception import ObstacleDetector, PerceptionConfig, Reconstruction
 
 _SUBPACKAGES = ("avoidance", "calibration", "cameras", "perception", "robot", "sim", "supervisor")
@@ -31,6 +32,7 @@ __all__ = [
     "CameraRig",
     "CssParams",
     "ObstacleDetector",
+    "Occupancy",
     "PerceptionConfig",
     "Reconstruction",
     "Tool",

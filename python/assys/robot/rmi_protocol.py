@@ -151,6 +151,13 @@ def _number(mapping, key: str) -> float:
     raise RmiProtocolError("INVALID_POSITION", f"{key} must be a finite number within +-1e7, got {str(value)[:30]}")
 
 
+def _numbers(mapping, name: str, keys) -> np.ndarray:
+    """The values of ``keys`` of the RMI object ``name`` as floats, or ``INVALID_POSITION``."""
+    if not isinstance(mapping, dict):
+        raise RmiProtocolError("INVALID_POSITION", f"{name} must be an object")
+    return np.array([_number(mapping, key) for key in keys])
+
+
 def position_from_pose(pose) -> dict:
     """Pose (6,) (mm, deg) to an RMI ``Position`` object (extended axes zero)."""
     values = np.asarray(pose, dtype=float).reshape(-1)
@@ -169,9 +176,7 @@ def pose_from_position(position) -> np.ndarray:
     RmiProtocolError
         ``INVALID_POSITION`` for a missing or non-numeric X, Y, Z, W, P or R.
     """
-    if not isinstance(position, dict):
-        raise RmiProtocolError("INVALID_POSITION", "Position must be an object")
-    return np.array([_number(position, key) for key in ("X", "Y", "Z", "W", "P", "R")])
+    return _numbers(position, "Position", ("X", "Y", "Z", "W", "P", "R"))
 
 
 def angles_from_joints(joints_deg) -> dict:
@@ -190,6 +195,4 @@ def joints_from_angles(angles) -> np.ndarray:
     RmiProtocolError
         ``INVALID_POSITION`` for a missing or non-numeric J1..J6.
     """
-    if not isinstance(angles, dict):
-        raise RmiProtocolError("INVALID_POSITION", "JointAngle must be an object")
-    return np.array([_number(angles, f"J{i}") for i in range(1, 7)])
+    return _numbers(angles, "JointAngle", [f"J{i}" for i in range(1, 7)])

@@ -513,7 +513,57 @@ void ChangeDetector::classify(const cv::Mat& frame_bgr, const cv::Mat& unknown_m
       uint8_t* flag = struct_flag_.ptr<uint8_t>(y);
       uint8_t* sok = shadow_ok_.ptr<uint8_t>(y);
       float* rho = rho_half_.ptr<float>(y);
-      for (int x = 0; x < hc; ++x) {
+      int x = 0;
+#if CV_SIMD128
+      {
+        // The same arithmetic as the scalar loop below, four windows at a time.
+        using namespace cv;
+        const v_float32x4 one = v_setall_f32(1.0f), half = v_setall_f32(0.5f), zero = v_setzero_f32();
+        const v_float32x4 vtex2 = v_setall_f32(tex2), vsh_tex2 = v_setall_f32(sh_tex2), vapp2 = v_setall_f32(app2);
+        const v_float32x4 vncc2 = v_setall_f32(ncc_min2), vsh_ncc2 = v_setall_f32(sh_ncc2);
+        const v_float32x4 vlo2 = v_setall_f32(lo2), vhi2 = v_setall_f32(hi2);
+        const v_float32x4 vrmin = v_setall_f32(rmin), vrmax = v_setall_f32(rmax);
+        const v_float32x4 vshadows = shadows ? v_reinterpret_as_f32(v_setall_s32(-1)) : zero;
+        for (; x + 8 <= hc; x += 8) {
+          v_int32x4 changed_i[2], shadow_i[2];
+          for (int j = 0; j < 2; ++j) {
+            const int i = x + 4 * j;
+            const v_float32x4 mfv = v_load(mf + i), mbv = v_load(mb + i);
+            const v_float32x4 mu_b = v_max(mbv, one), mu_f = v_max(mfv, half);
+            const v_float32x4 var_f = v_max(v_load(sf + i) - mfv * mfv, zero);
+            const v_float32x4 var_b = v_load(vb + i);
+            const v_float32x4 r = mu_f / (v_load(gg + i) * mu_b);
+            v_store(rho + i, r);
+            const v_float32x4 re = v_min(r, one);
+            const v_float32x4 var_b_seen = re * re * var_b;
+            const v_float32x4 textured = var_b_seen >= vtex2;
+            const v_float32x4 cov = v_load(cr + i) - mfv * mbv;
+            const v_float32x4 vv = var_f * var_b;
+            const v_float32x4 cov_pos = cov >= zero;
+            const v_float32x4 ncc_ok = cov_pos & (cov * cov >= vncc2 * vv);
+            const v_float32x4 ncc_shadow = cov_pos & (cov * cov >= vsh_ncc2 * vv);
+            const v_float32x4 lhs = var_f * mu_b * mu_b, rhs = var_b * mu_f * mu_f;
+            const v_float32x4 cv_ok = (lhs >= vlo2 * rhs) & (lhs <= vhi2 * rhs);
+            const v_float32x4 changed_flat = var_f > vhi2 * r * r * var_b + vapp2;
+            const v_float32x4 unchanged_textured = ncc_ok & cv_ok;
+            // changed = textured ? !(ncc_ok & cv_ok) : changed_flat
+            const v_float32x4 changed = v_select(textured, ~unchanged_textured, changed_flat);
+            const v_float32x4 shadow = vshadows & textured & ~changed & ncc_shadow &
+                                       (var_b_seen >= vsh_tex2) & (var_f >= vsh_tex2) & (r >= vrmin) & (r <= vrmax);
+            changed_i[j] = v_reinterpret_as_s32(changed);
+            shadow_i[j] = v_reinterpret_as_s32(shadow);
+          }
+          // Masks (-1 / 0) to bytes: changed -> 255, shadow -> 1.
+          const v_int16x8 c16 = v_pack(changed_i[0], changed_i[1]);
+          const v_int16x8 s16 = v_pack(shadow_i[0], shadow_i[1]);
+          const v_uint8x16 c8 = v_reinterpret_as_u8(v_pack(c16, c16));
+          const v_uint8x16 s8 = v_reinterpret_as_u8(v_pack(s16, s16)) & v_setall_u8(1);
+          v_store_low(flag + x, c8);
+          v_store_low(sok + x, s8);
+        }
+      }
+#endif
+      for (; x < hc; ++x) {
         const float mu_b = std::max(mb[x], 1.0f);
         const float mu_f = std::max(mf[x], 0.5f);
         const float var_f = std::max(sf[x] - mf[x] * mf[x], 0.0f);

@@ -147,7 +147,15 @@ def test_exposure_field_is_smooth_and_applied_as_given(clean):
         # smooth: the gain changes by < 0.2 % from one pixel to the next
         assert np.abs(np.diff(g, axis=1) / g[:, 1:]).max() < 2e-3
         assert np.abs(np.diff(g, axis=0) / g[1:]).max() < 2e-3
-    field = Exposure(1.1, (0.9, 1.0, 1.1), ((0.1, 0, 0, 0, 0), (0.0, 0.1, 0, 0, 0), (0, 0, 0.1, 0, 0)))
+    field = Exposure(1.1, (0.9, 1.0, 1.1), ((0.1, 0, 0, 0.05, 0), (0.0, 0.1, 0, 0, -0.04), (0, 0, 0.1, 0, 0)))
+    # the documented formula, by hand: gain * wb_c * (1 + a . (x, y, x^2, xy, y^2)), x, y in [-1, 1]
+    g = field.gain_map(640, 480)
+    for u, v in ((0, 0), (639, 479), (320, 100), (17, 400)):
+        x, y = (u - 319.5) / 319.5, (v - 239.5) / 239.5
+        phi = np.array([x, y, x * x, x * y, y * y])
+        for c in range(3):
+            want = 1.1 * field.wb_bgr[c] * (1 + np.dot(field.field_bgr[c], phi))
+            assert g[v, u, c] == pytest.approx(want, rel=1e-5)
     scene = CellScene(floor=Floor("light"))
     base = clean.render(scene, 0).astype(float)
     exposed = clean.render(replace(scene, exposure=field), 0).astype(float)

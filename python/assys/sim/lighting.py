@@ -129,19 +129,23 @@ class Exposure:
             raise ValueError("Exposure field_bgr must be 3 rows (B, G, R) of 5 coefficients (x, y, x^2, xy, y^2)")
         object.__setattr__(self, "field_bgr", f)
 
-    def gain_map(self, width: int, height: int) -> np.ndarray:
-        """Per-pixel, per-channel gain (height, width, 3) float32."""
+    def gain_map(self, width: int, height: int, scale: float = 1.0) -> np.ndarray:
+        """Per-pixel, per-channel gain (height, width, 3) float32 (times ``scale``)."""
+        wb = (np.array(self.wb_bgr) * (self.gain * scale)).astype(np.float32)
         if not self.field_bgr:
-            return np.broadcast_to(np.array(self.wb_bgr, np.float32) * np.float32(self.gain), (height, width, 3))
-        x = (np.arange(width, dtype=np.float64) - (width - 1) / 2) / ((width - 1) / 2)
-        y = (np.arange(height, dtype=np.float64) - (height - 1) / 2) / ((height - 1) / 2)
-        # separable: a_x x + a_xx x^2 over columns, a_y y + a_yy y^2 over rows, a_xy x y
-        a = np.array(self.field_bgr)  # (3, 5): x, y, x^2, xy, y^2
-        cols = a[:, 0:1] * x[None, :] + a[:, 2:3] * x[None, :] ** 2  # (3, W)
-        rows = a[:, 1:2] * y[None, :] + a[:, 4:5] * y[None, :] ** 2  # (3, H)
-        g = 1.0 + cols[:, None, :] + rows[:, :, None] + a[:, 3, None, None] * (y[:, None] * x[None, :])[None]
-        g *= (self.gain * np.array(self.wb_bgr))[:, None, None]
-        return np.ascontiguousarray(g.transpose(1, 2, 0), dtype=np.float32)
+            return np.broadcast_to(wb, (height, width, 3))
+        x = ((np.arange(width) - (width - 1) / 2) / ((width - 1) / 2)).astype(np.float32)
+        y = ((np.arange(height) - (height - 1) / 2) / ((height - 1) / 2)).astype(np.float32)
+        a = np.array(self.field_bgr, np.float32)  # (3, 5): x, y, x^2, xy, y^2
+        yx = y[:, None] * x[None, :]
+        planes = []
+        for c in range(3):  # per channel on (H, W) planes, merged once: strided 3-channel maths is slow
+            cols = wb[c] * (1.0 + a[c, 0] * x + a[c, 2] * x * x)
+            rows = wb[c] * (a[c, 1] * y + a[c, 4] * y * y)
+            plane = cols[None, :] + rows[:, None]
+            plane += (wb[c] * a[c, 3]) * yx
+            planes.append(plane)
+        return cv2.merge(planes)
 
 
 def random_exposure(rng: np.random.Generator, gain_range=(0.75, 1.3), wb_spread: float = 0.05,

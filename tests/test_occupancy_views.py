@@ -225,3 +225,26 @@ def test_bad_input_is_refused_with_the_problem_named():
 
 def test_png_bytes():
     assert encode_png(np.zeros((4, 4, 3), np.uint8))[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_assys_reconstruct_writes_the_occupancy_pictures(tmp_path):
+    import argparse
+
+    import cv2
+
+    from assys.app.reconstruct import run
+    from assys.perception.watching import WatchResult
+
+    if "occupancy" not in WatchResult.__dataclass_fields__:  # until the issue-12 watcher is committed
+        pytest.skip("the watcher has no occupancy yet")
+    args = argparse.Namespace(rig=None, background=None, images=None, seed=1, out=tmp_path)
+    run(args)
+    for name in ("views.png", "box3d.png", "occupancy.png", "occupancy_views.png", "coverage.png"):
+        assert (tmp_path / name).is_file(), name
+    top = cv2.imread(str(tmp_path / "occupancy.png"))
+    assert np.count_nonzero(np.all(top == COLOURS["occupied"], axis=2)) > 500  # the obstacle's voxels
+    assert np.count_nonzero(np.all(top == COLOURS["box"], axis=2)) > 100       # and its box
+    over = cv2.imread(str(tmp_path / "occupancy_views.png"))
+    assert over.shape == (480, 3 * 640, 3)
+    cov = cv2.imread(str(tmp_path / "coverage.png"))
+    assert np.count_nonzero(np.all(cov == COLOURS["cov3"], axis=2)) > 1000

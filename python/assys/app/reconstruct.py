@@ -9,13 +9,14 @@ it lives in :mod:`assys.app`: it may take its pictures from the simulator, which
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
 import numpy as np
 
 
-__all__ = ["register", "run"]
+__all__ = ["register", "run", "write_occupancy_pictures"]
 
 
 def register(subparsers) -> None:
@@ -42,6 +43,50 @@ def _read(paths):
     return frames
 
 
+def write_occupancy_pictures(out: Path, frames, rig, detector, watch, result, truth=None) -> list:
+    """Write the occupancy pictures beside the others; return their paths.
+
+    ``occupancy.png``: occupied voxels from above and from two sides with the obstacles' boxes
+    (green; the true box dashed when simulated); ``occupancy_views.png``: the voxels and boxes
+    projected over each camera image, shadow and unknown pixels flagged; ``coverage.png``: per
+    height band where fewer than two / no cameras see the guarded volume.
+    """
+    import cv2
+
+    from ..perception.occupancy_views import coverage_map, occupancy_over_views, occupancy_views
+
+    written = []
+    truth_boxes = [truth] if truth is not None else []
+    occ = getattr(watch, "occupancy", None)
+    if occ is not None:
+        obstacles = list(getattr(result, "obstacles", None) or [c.box for c in occ.clusters])
+        precise = list(getattr(result, "precise", None) or [False] * len(obstacles))
+        n_precise = sum(bool(p) for p in precise)
+        title = (f"{len(obstacles)} obstacle(s), {n_precise} precise box(es); "
+                 f"{len(occ.clusters)} cluster(s) of occupied voxels")
+        picture = occupancy_views(occ.grid, occ.origin_mm, occ.voxel_mm, obstacles, evidence=occ.evidence,
+                                  truth=truth_boxes, cameras=rig.cameras, title=title)
+        path = out / "occupancy.png"
+        cv2.imwrite(str(path), picture.image)
+        written.append(path)
+        labels = list(getattr(watch, "labels", None) or [None] * len(frames))
+        over = occupancy_over_views(frames, rig.cameras, occ.grid, occ.origin_mm, occ.voxel_mm, obstacles,
+                                    labels=labels)
+        path = out / "occupancy_views.png"
+        cv2.imwrite(str(path), over)
+        written.append(path)
+    grid = getattr(getattr(detector, "watcher", None), "occupancy", None)
+    if grid is not None and hasattr(grid, "coverage"):
+        below = grid.coverage_summary()[-1]
+        picture = coverage_map(grid.coverage, grid.origin_mm, grid.voxel_mm, cameras=rig.cameras,
+                               title=f"camera coverage of the guarded volume: {100 * below.fraction_below_two:.1f} % "
+                                     f"seen by fewer than two cameras, {100 * below.fraction_blind:.1f} % by none")
+        path = out / "coverage.png"
+        cv2.imwrite(str(path), picture.image)
+        written.append(path)
+    return written
+
+
 def run(args: argparse.Namespace) -> int:
     import cv2
 
@@ -66,7 +111,10 @@ def run(args: argparse.Namespace) -> int:
         background = renderer.render_all(scene.with_obstacle(None))
         frames = renderer.render_all(scene)
         truth = scene.obstacle
-    detector = ObstacleDetector(rig, PerceptionConfig(square_ratio_range=(14.0, 23.5), background_frames=1))
+    settings = {"background_frames": 1}
+    if "square_ratio_range" in {f.name for f in dataclasses.fields(PerceptionConfig)}:  # the pre-issue-12 watcher
+        settings["square_ratio_range"] = (14.0, 23.5)
+    detector = ObstacleDetector(rig, PerceptionConfig(**settings))
     detector.watch(background)
     watch = detector.watch(frames)
     result = detector.reconstruct(frames)
@@ -74,10 +122,11 @@ def run(args: argparse.Namespace) -> int:
     views = args.out / "views.png"
     cv2.imwrite(str(views), draw_reconstruction(frames, rig, result, watch))
     plot = plot_reconstruction_3d(result, rig, args.out / "box3d.png", truth)
+    pictures = [views, plot] + write_occupancy_pictures(args.out, frames, rig, detector, watch, result, truth)
     summary = {"ok": result.ok, "reason": result.reason, "box": result.box.to_dict() if result.box else None,
                "timings_ms": result.timings_ms}
     if truth is not None:
         summary["truth"] = truth.to_dict()
     print(json.dumps(summary, indent=2))
-    print(f"pictures: {views} {plot}")
+    print("pictures: " + " ".join(str(p) for p in pictures))
     return 0 if result.ok else 1

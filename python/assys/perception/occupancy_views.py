@@ -329,7 +329,7 @@ def occupancy_views(grid, origin_mm, voxel_mm, boxes: Sequence = (), *, evidence
     if ev is not None:
         entries.append((COLOURS["hidden"], "occupied: hidden, no camera sees", "fill"))
     entries += [(COLOURS["robot"], "robot (padded arm)", "fill"), (COLOURS["blind"], "blind (no camera in view)", "fill"),
-                (COLOURS["free"], "free", "fill"), (COLOURS["box"], "obstacle box (cluster)", "line")]
+                (COLOURS["free"], "free", "fill"), (COLOURS["box"], "obstacle box (to the planner)", "line")]
     if counts is not None and not all(flags):
         entries.append((COLOURS["box_other"], "cluster, not an obstacle", "line"))
     if truth:
@@ -340,7 +340,7 @@ def occupancy_views(grid, origin_mm, voxel_mm, boxes: Sequence = (), *, evidence
     y = _legend(img, (lx, margin_t + 12), entries)
     nocc = int(occ.sum())
     _text(img, f"{nocc} occupied voxels of {voxel:g} mm = {nocc * voxel ** 3 / 1e9:.3f} m^3", (lx, y + 6), 0.42)
-    _text(img, f"{len(box_list)} cluster box(es)", (lx, y + 26), 0.42)
+    _text(img, f"{len(box_list)} box(es)", (lx, y + 26), 0.42)
     if title:
         _text(img, title, (10, 22), 0.55)
     return Picture(img, panels)

@@ -226,3 +226,27 @@ def test_frame_effects_change_only_exposure_and_jitter():
     assert t.obstacle is s.obstacle and t.lighting is s.lighting and t.floor is s.floor
     assert t.exposure != s.exposure
     assert not np.array_equal(t.jitter_px, s.jitter_px)
+
+
+def test_named_box_materials_render_as_named(clean):
+    from assys.sim.scenarios_perception import BOX_MATERIAL_NAMES, box_material
+
+    box = Box.on_floor(900, 0, (320, 280, 300), 12.0)
+    centre = np.round(clean.cameras[0].project([[900.0, 0.0, 300.0]])[0]).astype(int)
+    looks = {}
+    for name in BOX_MATERIAL_NAMES:
+        img = clean.render(CellScene(obstacle=box, obstacle_material=box_material(name, box.size_mm)), 0)
+        looks[name] = img[centre[1] - 20:centre[1] + 21, centre[0] - 20:centre[0] + 21].astype(float)
+    assert looks["dark"].mean() < 30 and looks["white"].mean() > 200
+    b, g, r = looks["blue"].reshape(-1, 3).mean(axis=0)
+    assert b > r + 60
+    # the tape strip runs through the top's centre: the centre patch differs from plain cardboard
+    strip = np.abs(looks["cardboard+tape"] - looks["cardboard"]).max(axis=2) > 8
+    assert 0.1 < strip.mean() < 0.6  # a 50 mm strip across a ~180 mm patch
+    # the label sits off-centre: somewhere on the top there are near-white and near-black marks
+    top = clean.view_truth(CellScene(obstacle=box), 0).object_index == 0
+    img = clean.render(CellScene(obstacle=box, obstacle_material=box_material("cardboard+tape+label", box.size_mm)), 0)
+    grey = img.astype(float).mean(axis=2)[top]
+    assert (grey > 200).sum() > 30 and (grey < 70).sum() > 5
+    with pytest.raises(ValueError):
+        box_material("marble")

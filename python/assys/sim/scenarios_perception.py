@@ -45,6 +45,8 @@ from .shapes import Obstacle, cylinder_obstacle, l_shape, person, prism_obstacle
 
 __all__ = [
     "TEST_PIECE_COLOURS",
+    "BOX_MATERIAL_NAMES",
+    "box_material",
     "random_floor",
     "random_lighting",
     "with_frame_effects",
@@ -209,6 +211,30 @@ def empty_scene(rng: np.random.Generator, volume_min_mm=None, volume_max_mm=None
     scene = CellScene(outside=tuple(things), floor=random_floor(rng, volume_min_mm=lo, volume_max_mm=hi),
                       lighting=Lighting(tuple(lamps), float(rng.uniform(0.5, 1.5))))
     return with_frame_effects(scene, rng, n_views)
+
+
+def box_material(name: str, size_mm=(300.0, 300.0, 300.0), seed: int = 0) -> Material:
+    """A named box look: "foam", "floor" (the floor's own grey), "dark", "white", "light_grey",
+    "blue", "cardboard_plain" (flat brown), "cardboard" (textured), "cardboard+tape",
+    "cardboard+label", "cardboard+tape+label" (the issue's failing case: a 50 mm tape strip
+    across the top and a 110 x 75 mm label off-centre)."""
+    flat_colours = {"foam": FOAM_BGR, "floor": FLOOR_GREY, "dark": DARK_BGR, "white": WHITE_BGR,
+                    "light_grey": LIGHT_GREY_BGR, "blue": BLUE_BGR, "cardboard_plain": CARDBOARD_BGR}
+    if name in flat_colours:
+        return flat(flat_colours[name])
+    if name not in ("cardboard", "cardboard+tape", "cardboard+label", "cardboard+tape+label"):
+        raise ValueError(f"unknown box material {name!r}; one of {BOX_MATERIAL_NAMES}")
+    sx, sy = float(size_mm[0]), float(size_mm[1])
+    tape = Tape(50.0) if "tape" in name else None
+    labels = ()
+    if "label" in name:
+        w, h = min(110.0, 0.6 * sx), min(75.0, 0.45 * sy)
+        labels = (Label((0.2 * (sx - w), -0.25 * (sy - h)), (w, h), 7.0, seed=seed),)
+    return cardboard_box(seed, tape, labels)
+
+
+BOX_MATERIAL_NAMES = ("foam", "floor", "dark", "white", "light_grey", "blue", "cardboard_plain", "cardboard",
+                      "cardboard+tape", "cardboard+label", "cardboard+tape+label")
 
 
 def _random_box_material(rng: np.random.Generator, size_mm) -> tuple[Material, str]:

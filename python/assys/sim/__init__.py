@@ -33,6 +33,7 @@ from .materials import FLOOR_GREY, Label, Material, Tape
 from .floors import Floor, PaintedLine
 from .lighting import Exposure, Light, Lighting
 from .ground_truth import ObstacleTruth, occupancy_truth, true_obstacles, view_truth
+from .scenarios_perception import box_material, detection_suite, empty_suite, mixed_suite, with_frame_effects
 
 __all__ = [
     "Box",
@@ -55,6 +56,7 @@ __all__ = [
     "OBSTACLE_REGION_MAX_MM",
     "Cylinder", "Prism", "Obstacle", "Material", "Tape", "Label", "FLOOR_GREY", "Floor", "PaintedLine",
     "Light", "Lighting", "Exposure", "ObstacleTruth", "occupancy_truth", "true_obstacles", "view_truth",
+    "box_material", "detection_suite", "empty_suite", "mixed_suite", "with_frame_effects",
 ]
 
 

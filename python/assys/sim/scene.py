@@ -197,3 +197,17 @@ def _pole_hiding(camera, point_world: np.ndarray, radius_mm: float = 35.0) -> Bo
     c = camera.center_world
     p = c + 0.6 * (point_world - c)
     return Box(p, [2 * radius_mm, 2 * radius_mm, 2 * radius_mm], 0.0)
+
+
+_SUITE_NAMES = ("detection_scene", "empty_scene", "mixed_scene", "detection_suite", "empty_suite", "mixed_suite",
+                "with_frame_effects", "box_material")
+
+
+def __getattr__(name):
+    """The acceptance-suite generators live in :mod:`assys.sim.scenarios_perception`; they are
+    reachable from here too (INTERFACES.md names sim.scene), loaded on first use."""
+    if name in _SUITE_NAMES:
+        from . import scenarios_perception
+
+        return getattr(scenarios_perception, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

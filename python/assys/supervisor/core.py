@@ -40,6 +40,7 @@ from ..box import Box
 from ..perception import ObstacleDetector, PerceptionConfig
 from ..perception.arm_mask import ArmEraser, box_meets_arm
 from ..perception.overlay import draw_view, encode_jpeg
+from ..perception import occupancy_views
 from ..robot.kinematics import ArmKinematics, UnreachableError
 from ..robot.link import EventKind, LinkLostError, RobotLinkError, RobotState
 from .regular_program import RegularProgram
@@ -274,6 +275,9 @@ class Supervisor:
                 "workspace": {"min_mm": _finite_list(self.perception.workspace_min_mm),
                               "max_mm": _finite_list(self.perception.workspace_max_mm)},
                 "frame_seq": int(self._frame_seq),
+                "occupancy": occupancy_views.occupancy_summary(getattr(self._watch, "occupancy", None),
+                                                               self._frame_seq),
+                "coverage": occupancy_views.coverage_summary(self._occupancy_grid()),
             }
         for camera, h in zip(self.rig.cameras, health):
             age = h.last_frame_age_s
@@ -317,6 +321,28 @@ class Supervisor:
             return None
         return [draw_view(f, self._cams, i, watch, rec, box, None if masks is None else masks[i])
                 for i, f in enumerate(frames)]
+
+    def _occupancy_grid(self):
+        """The watcher's :class:`assys.Occupancy` (fixed cameras: its coverage is the cell's), or None."""
+        return getattr(getattr(self.detector, "watcher", None), "occupancy", None)
+
+    def occupancy_png(self) -> Optional[bytes]:
+        """The latest set's occupied voxels from above and two sides with the clusters' boxes (PNG), None before one."""
+        with self._lock:
+            key = ("occupancy", self._frame_seq)
+            if key in self._jpeg_cache:
+                return self._jpeg_cache[key]
+            occupancy = getattr(self._watch, "occupancy", None)
+            label = f"{self._state.value}: {self._reason}"[:90]
+        png = occupancy_views.occupancy_png(occupancy, self._cams, title=label)
+        if png is not None:
+            with self._lock:
+                self._jpeg_cache[key] = png
+        return png
+
+    def coverage_png(self) -> Optional[bytes]:
+        """The coverage map of the guarded volume (PNG; fixed for fixed cameras), None without an occupancy grid."""
+        return occupancy_views.coverage_png(self._occupancy_grid(), self._cams)
 
     # ------------------------------------------------------------------ requests from other threads
     def _loop_running(self) -> bool:

@@ -217,3 +217,25 @@ def test_token_page_login_then_hold(browser, fake):
         assert wait_until(lambda: fake.holds == ["operator (dashboard)"], 3)
     finally:
         server.stop()
+
+
+def test_occupancy_and_coverage_pictures_are_shown(page, fake):
+    from assys.occupancy import Occupancy
+    from assys.sim import default_rig
+    from test_web_server import _occupancy_report
+
+    # before any occupancy: the panel says so, no picture is requested
+    page.wait_for("document.getElementById('occupancy-text').textContent === 'no occupancy yet'")
+    fake.coverage_grid = Occupancy(default_rig().cameras, (-300.0, -1400.0, 0.0), (2100.0, 1400.0, 2000.0), 40.0)
+    fake.occupancy_report = _occupancy_report([1010.0, 210.0, 390.0])
+    with FrameTicker(fake):
+        page.wait_for("document.getElementById('occupancy-img').naturalWidth > 600", timeout_s=10)
+        page.wait_for("document.getElementById('coverage-img').naturalWidth > 600", timeout_s=10)
+        first = page.evaluate("Number(document.getElementById('occupancy-img').dataset.seq)")
+        # live: a newer set gives a newer occupancy picture
+        page.wait_for(f"Number(document.getElementById('occupancy-img').dataset.seq) > {first}", timeout_s=10)
+    text = page.evaluate("document.getElementById('occupancy-text').textContent")
+    assert "500 occupied voxels" in text and "1 obstacle(s)" in text
+    coverage = page.evaluate("document.getElementById('coverage-text').textContent")
+    assert coverage.startswith("fewer than two cameras: ") and "z 0-400: " in coverage
+    assert page.evaluate("document.getElementById('coverage-none').classList.contains('hidden')")

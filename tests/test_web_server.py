@@ -441,3 +441,81 @@ def test_math_isfinite_guard_is_not_fooled_by_large_ints(served, fake):
     fake.frame_seq = 2 ** 53 + 1
     status, state = get_json(url, "/api/state")
     assert status == 200 and state["frame_seq"] == 2 ** 53 + 1 and not math.isnan(state["since_s"])
+
+
+# ---------------------------------------------------------------- occupancy pictures
+def _occupancy_report(point_mm):
+    from types import SimpleNamespace
+
+    from assys.box import Box
+
+    origin, voxel = np.array([300.0, -800.0, 0.0]), 20.0
+    grid = np.zeros((60, 80, 60), np.uint8)
+    idx = tuple(int(v) for v in (np.asarray(point_mm) - origin) // voxel)
+    grid[idx[0] - 2:idx[0] + 3, idx[1] - 2:idx[1] + 3, 0:idx[2] + 1] = 1  # a 100 x 100 mm column
+    box = Box.on_floor(point_mm[0], point_mm[1], (100.0, 100.0, (idx[2] + 1) * voxel))
+    cluster = SimpleNamespace(box=box, volume_mm3=float(grid.sum()) * voxel ** 3, counts=True, seen=True,
+                              touches_robot=False)
+    return SimpleNamespace(grid=grid, evidence=grid * 2, origin_mm=origin, voxel_mm=voxel, clusters=[cluster])
+
+
+def test_occupancy_picture_and_snapshot_carry_the_occupied_voxels(served, fake):
+    from assys.perception.occupancy_views import COLOURS
+
+    _, url = served
+    status, err = get_json(url, "/api/occupancy.png")
+    assert status == 503 and "no picture yet" in err["error"]
+    status, snap = get_json(url, "/api/state")
+    assert snap["occupancy"] is None and snap["coverage"] is None
+    point = np.array([1010.0, 210.0, 390.0])
+    fake.occupancy_report = _occupancy_report(point)
+    fake.advance(2)
+    status, snap = get_json(url, "/api/state")
+    occ = snap["occupancy"]
+    assert occ["frame_seq"] == 2 and occ["voxels"]["occupied"] == 5 * 5 * 20
+    assert occ["clusters"][0]["center_mm"][:2] == [1010.0, 210.0] and occ["clusters"][0]["counts"] is True
+    status, headers, body = request(url, "/api/occupancy.png")
+    assert status == 200 and headers["content-type"] == "image/png"
+    img = cv2.imdecode(np.frombuffer(body, np.uint8), cv2.IMREAD_COLOR)
+    red = np.all(img == COLOURS["occupied"], axis=2)
+    assert red.sum() > 100   # the column in the three views (the legend swatch is 13 x 13 = 169 px)
+    assert np.all(img == COLOURS["box"], axis=2).sum() > 50
+
+
+def test_occupancy_picture_failures_are_503_and_a_supervisor_without_it_is_404(served, fake):
+    _, url = served
+    fake.fail_occupancy = RuntimeError("grid lock")
+    status, err = get_json(url, "/api/occupancy.png")
+    assert status == 503 and "grid lock" in err["error"]
+
+    class Minimal:  # the required interface only: no occupancy pictures
+        camera_names = ["cam1"]
+        snapshot = fake.snapshot
+        view_jpeg = fake.view_jpeg
+        request_hold = fake.request_hold
+        request_reset = fake.request_reset
+
+    with DashboardServer(Minimal()) as server:
+        status, err = get_json(server.url, "/api/coverage.png")
+        assert status == 404 and "coverage_png" in err["error"]
+
+
+def test_coverage_map_is_served_and_summarised(served, fake):
+    from assys.occupancy import Occupancy
+    from assys.sim import default_rig
+
+    _, url = served
+    status, err = get_json(url, "/api/coverage.png")
+    assert status == 503
+    rig = default_rig()
+    fake.coverage_grid = Occupancy(rig.cameras, (-300.0, -1400.0, 0.0), (2100.0, 1400.0, 2000.0), 40.0)
+    status, snap = get_json(url, "/api/state")
+    cov = snap["coverage"]
+    expected = float(np.count_nonzero(fake.coverage_grid.coverage < 2)) / fake.coverage_grid.coverage.size
+    assert cov["below_two"] == pytest.approx(expected, abs=1e-4) and 0.1 < cov["below_two"] < 0.9
+    assert cov["bands"][0]["z_min_mm"] == 0.0 and cov["bands"][-1]["z_max_mm"] == 2000.0
+    assert cov["bands"][-1]["below_two"] > cov["bands"][0]["below_two"]  # the cones narrow towards the cameras
+    status, headers, body = request(url, "/api/coverage.png")
+    assert status == 200 and body[:8] == b"\x89PNG\r\n\x1a\n"
+    img = cv2.imdecode(np.frombuffer(body, np.uint8), cv2.IMREAD_COLOR)
+    assert img.shape[1] > 600

@@ -61,6 +61,11 @@ class FakeSupervisor:
         self.resets = 0
         self.snapshot_calls = 0
         self.view_calls: list[int] = []
+        # occupancy pictures: a report (grid, evidence, origin_mm, voxel_mm, clusters) and an
+        # assys.Occupancy for the coverage map, drawn by assys.perception.occupancy_views
+        self.occupancy_report = None
+        self.coverage_grid = None
+        self.fail_occupancy: Exception | None = None
 
     # --------------------------------------------------------------- scripting
     def set_state(self, state: str, reason: str) -> None:
@@ -96,7 +101,26 @@ class FakeSupervisor:
                 "commands": list(self.commands),
                 "workspace": WORKSPACE,
                 "frame_seq": self.frame_seq,
+                **self._occupancy_fields(),
             }
+
+    def _occupancy_fields(self) -> dict:
+        from assys.perception.occupancy_views import coverage_summary, occupancy_summary
+
+        return {"occupancy": occupancy_summary(self.occupancy_report, self.frame_seq),
+                "coverage": coverage_summary(self.coverage_grid)}
+
+    def occupancy_png(self) -> bytes | None:
+        from assys.perception.occupancy_views import occupancy_png
+
+        if self.fail_occupancy is not None:
+            raise self.fail_occupancy
+        return occupancy_png(self.occupancy_report, title=f"{self.state}: {self.reason}")
+
+    def coverage_png(self) -> bytes | None:
+        from assys.perception.occupancy_views import coverage_png
+
+        return coverage_png(self.coverage_grid, getattr(self.coverage_grid, "cameras", None))
 
     def view_jpeg(self, index: int) -> bytes | None:
         with self._lock:

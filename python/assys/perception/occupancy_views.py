@@ -24,6 +24,7 @@ which mm range), so a test, or a script that marks something, can find a world p
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 from typing import Dict, Optional, Sequence, Tuple
 
@@ -34,7 +35,8 @@ from ..box import Box
 from .overlay import draw_box
 
 __all__ = ["Panel", "Picture", "occupancy_views", "coverage_map", "draw_voxels_over", "occupancy_over_views",
-           "draw_labels", "encode_png", "COLOURS"]
+           "draw_labels", "encode_png", "occupancy_summary", "occupancy_png", "coverage_summary", "coverage_png",
+           "COLOURS"]
 
 FREE, OCCUPIED, ROBOT, BLIND = 0, 1, 2, 3
 BACKGROUND, FOREGROUND, SHADOW, UNKNOWN = 0, 1, 2, 3
@@ -347,6 +349,18 @@ def occupancy_views(grid, origin_mm, voxel_mm, boxes: Sequence = (), *, evidence
 
 
 # --------------------------------------------------------------------------- over the camera images
+def _blend(img: np.ndarray, mask: np.ndarray, colour, alpha: float) -> None:
+    """``img = (1 - alpha) img + alpha colour`` where ``mask`` is nonzero, in place (OpenCV, no fancy indexing)."""
+    x, y, w, h = cv2.boundingRect(mask)
+    if w == 0 or h == 0:
+        return
+    roi, m = img[y:y + h, x:x + w], mask[y:y + h, x:x + w]
+    layer = np.empty_like(roi)
+    layer[:] = colour
+    mixed = cv2.addWeighted(roi, 1.0 - alpha, layer, alpha, 0.0)
+    cv2.copyTo(mixed, m, roi)  # writes into the view of img
+
+
 def draw_labels(img: np.ndarray, labels: Optional[np.ndarray], alpha: float = 0.45, unknown: bool = True) -> None:
     """Flag SHADOW pixels (azure) and, if ``unknown``, UNKNOWN pixels (magenta) of a label image, in place.
 
@@ -364,9 +378,9 @@ def draw_labels(img: np.ndarray, labels: Optional[np.ndarray], alpha: float = 0.
     for code, key in ((SHADOW, "shadow"), (UNKNOWN, "unknown")):
         if code == UNKNOWN and not unknown:
             continue
-        m = lab == code
+        m = (lab == code).view(np.uint8)
         if m.any():
-            img[m] = (img[m] * (1.0 - alpha) + np.array(COLOURS[key], float) * alpha).astype(np.uint8)
+            _blend(img, m, COLOURS[key], alpha)
 
 
 def draw_voxels_over(img: np.ndarray, camera, grid, origin_mm, voxel_mm, boxes: Sequence = (), *, counts=None,
@@ -418,16 +432,16 @@ def draw_voxels_over(img: np.ndarray, camera, grid, origin_mm, voxel_mm, boxes: 
         inside_total += len(px)
         mask = np.zeros((h, w), np.uint8)
         mask[px[:, 1], px[:, 0]] = 255
-        # A voxel covers about voxel_mm * f / depth pixels; grow the dots to that (median depth).
-        depth = np.linalg.norm(centres - np.asarray(camera.center_world, float), axis=1)
+        # A voxel covers about voxel_mm * f / depth pixels; grow the dots to that (depth of the
+        # voxels' mean: the dots are a reading aid, the outline below is the extent).
+        depth = float(np.linalg.norm(centres.mean(axis=0) - np.asarray(camera.center_world, float)))
         f = float(np.asarray(camera.K)[0, 0]) if hasattr(camera, "K") else 500.0
-        r = int(np.clip(round(0.5 * voxel * f / max(1.0, float(np.median(depth)))), 1, 15))
+        r = int(np.clip(round(0.5 * voxel * f / max(1.0, depth)), 1, 15))
         mask = cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
-        colour = np.array(COLOURS["occupied" if state == OCCUPIED else "robot" if state == ROBOT else "blind"], float)
-        m = mask > 0
-        img[m] = (img[m] * (1.0 - alpha) + colour * alpha).astype(np.uint8)
+        colour = COLOURS["occupied" if state == OCCUPIED else "robot" if state == ROBOT else "blind"]
+        _blend(img, mask, colour, alpha)
         contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-        cv2.drawContours(img, contours, -1, tuple(int(c) for c in colour), 1, cv2.LINE_AA)
+        cv2.drawContours(img, contours, -1, colour, 1, cv2.LINE_AA)
     box_list = [_as_box(b) for b in boxes]
     flags = [True] * len(box_list) if counts is None else [bool(c) for c in counts]
     for box, flag in zip(box_list, flags):
@@ -577,3 +591,95 @@ def encode_png(image: np.ndarray) -> bytes:
     if not ok:
         raise RuntimeError("PNG encoding failed")
     return buf.tobytes()
+
+
+# --------------------------------------------------------------------------- for the supervisor / dashboard
+def occupancy_summary(report, frame_seq: int = 0) -> Optional[dict]:
+    """The occupancy of one set as plain JSON-able data for the dashboard's snapshot, or None.
+
+    ``report``: anything with ``grid``, ``origin_mm``, ``voxel_mm`` and ``clusters`` (each with
+    ``box`` and ``volume_mm3``; ``counts``, ``seen``, ``touches_robot`` when present), e.g. the
+    watcher's occupancy report or an :class:`assys.OccupancyResult`.
+    """
+    if report is None:
+        return None
+    grid = np.asarray(report.grid)
+    n = np.bincount(grid.ravel(), minlength=4)
+    clusters = []
+    for c in report.clusters:
+        box = c.box
+        clusters.append({"center_mm": [round(float(v), 1) for v in box.center_mm],
+                         "size_mm": [round(float(v), 1) for v in box.size_mm],
+                         "yaw_deg": round(float(box.yaw_deg), 2), "volume_mm3": float(c.volume_mm3),
+                         "counts": bool(getattr(c, "counts", True)), "seen": bool(getattr(c, "seen", True)),
+                         "touches_robot": bool(getattr(c, "touches_robot", False))})
+    return {"frame_seq": int(frame_seq), "shape": [int(v) for v in grid.shape],
+            "origin_mm": [float(v) for v in report.origin_mm], "voxel_mm": float(report.voxel_mm),
+            "voxels": {"free": int(n[FREE]), "occupied": int(n[OCCUPIED]), "robot": int(n[ROBOT]),
+                       "blind": int(n[BLIND])},
+            "clusters": clusters}
+
+
+def occupancy_png(report, cameras=None, title: str = "") -> Optional[bytes]:
+    """:func:`occupancy_views` of a report (see :func:`occupancy_summary`) as PNG bytes, None without one.
+
+    Clusters that do not count as obstacles (``counts`` False) are outlined yellow.
+    """
+    if report is None:
+        return None
+    clusters = list(report.clusters)
+    picture = occupancy_views(report.grid, report.origin_mm, report.voxel_mm, [c.box for c in clusters],
+                              evidence=getattr(report, "evidence", None),
+                              counts=[bool(getattr(c, "counts", True)) for c in clusters], cameras=cameras,
+                              title=title, px_per_mm=None)
+    return encode_png(picture.image)
+
+
+_COVERAGE_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # per grid object: its pictures
+
+
+def _cache(occupancy) -> dict:
+    try:
+        return _COVERAGE_CACHE.setdefault(occupancy, {})
+    except TypeError:  # an object without weak references: no caching
+        return {}
+
+
+def coverage_summary(occupancy, band_mm: float = 400.0) -> Optional[dict]:
+    """Where the guarded volume is seen by fewer than two / no cameras, per height band, as JSON-able
+    data; None without an occupancy grid. ``occupancy``: an :class:`assys.Occupancy` (its coverage is
+    fixed for fixed cameras, so the answer is computed once per grid)."""
+    if occupancy is None or not hasattr(occupancy, "coverage"):
+        return None
+    cache = _cache(occupancy)
+    key = ("summary", float(band_mm))
+    if key not in cache:
+        cov = np.asarray(occupancy.coverage)
+        voxel = float(occupancy.voxel_mm)
+        z0 = float(np.asarray(occupancy.origin_mm)[2])
+        layers = max(1, int(round(band_mm / voxel)))
+        bands = []
+        for k0 in range(0, cov.shape[2], layers):
+            part = cov[:, :, k0:k0 + layers]
+            bands.append({"z_min_mm": z0 + k0 * voxel, "z_max_mm": z0 + min(cov.shape[2], k0 + layers) * voxel,
+                          "below_two": round(float(np.count_nonzero(part < 2)) / part.size, 4),
+                          "blind": round(float(np.count_nonzero(part == 0)) / part.size, 4)})
+        cache[key] = {"below_two": round(float(np.count_nonzero(cov < 2)) / cov.size, 4),
+                                "blind": round(float(np.count_nonzero(cov == 0)) / cov.size, 4),
+                                "n_cameras": int(getattr(occupancy, "n_cameras", 0)), "bands": bands}
+    return cache[key]
+
+
+def coverage_png(occupancy, cameras=None, band_mm: float = 400.0) -> Optional[bytes]:
+    """:func:`coverage_map` of an :class:`assys.Occupancy` as PNG bytes (computed once per grid), None without one."""
+    if occupancy is None or not hasattr(occupancy, "coverage"):
+        return None
+    cache = _cache(occupancy)
+    key = ("png", float(band_mm))
+    if key not in cache:
+        s = coverage_summary(occupancy, band_mm)
+        picture = coverage_map(occupancy.coverage, occupancy.origin_mm, occupancy.voxel_mm, band_mm, cameras=cameras,
+                               title=f"camera coverage of the guarded volume: {100 * s['below_two']:.1f} % seen by "
+                                     f"fewer than two cameras, {100 * s['blind']:.1f} % by none")
+        cache[key] = encode_png(picture.image)
+    return cache[key]

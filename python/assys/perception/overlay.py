@@ -120,6 +120,14 @@ def draw_view(image, cameras, index: int, watch=None, reconstruction=None, box: 
         cv2.drawContours(img, contours, -1, MAGENTA, 1, cv2.LINE_AA)
     if watch is not None and watch.ready and index < len(watch.views):
         view = watch.views[index]
+        # Shadows flagged (cyan tint) and the occupied voxels projected (red): occupancy_views draws
+        # them (imported here, not at the top: it builds on this module).
+        from .occupancy_views import OCCUPIED, draw_labels, draw_voxels_over
+
+        draw_labels(img, getattr(view, "labels", None), unknown=False)
+        occupancy = getattr(watch, "occupancy", None)
+        if occupancy is not None:
+            draw_voxels_over(img, cam, occupancy.grid, occupancy.origin_mm, occupancy.voxel_mm, states=(OCCUPIED,))
         for blob in view.blobs:
             _polyline(img, blob, YELLOW, closed=True)
         if view.top_face is not None:

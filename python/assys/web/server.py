@@ -18,6 +18,10 @@ Endpoints
 ``GET /api/config``       ``{"camera_names": [...], "refresh_ms": int, "version": str}``
 ``GET /api/state``        ``supervisor.snapshot()`` as JSON (non-finite numbers become null)
 ``GET /api/view/<i>.jpg`` ``supervisor.view_jpeg(i)``; 404 for an unknown camera, 503 without a frame
+``GET /api/occupancy.png`` ``supervisor.occupancy_png()``: the occupied voxels from above and two sides
+                          with the clusters' boxes; 503 before the first set, 404 if the supervisor has none
+``GET /api/coverage.png`` ``supervisor.coverage_png()``: the coverage map of the guarded volume (where
+                          fewer than two cameras see); 503 without an occupancy grid, 404 as above
 ``POST /api/hold``        ``supervisor.request_hold(reason)``; body optionally ``{"reason": str}``
 ``POST /api/reset``       ``supervisor.request_reset()``; 200 when accepted, 409 when refused
 
@@ -55,6 +59,9 @@ _CONTENT_TYPES = {
     ".svg": "image/svg+xml",
 }
 _VIEW_PATH = re.compile(r"^/api/view/(\d{1,3})\.jpg$")
+# Optional pictures: path -> the supervisor method that draws it (PNG bytes or None).
+_PICTURES = {"/api/occupancy.png": "occupancy_png", "/api/coverage.png": "coverage_png"}
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _LOOPBACK_NAMES = {"localhost", "localhost.localdomain", "ip6-localhost"}
 MIN_TOKEN_LENGTH = 16
 MAX_BODY_BYTES = 4096
@@ -250,6 +257,8 @@ class _Handler(BaseHTTPRequestHandler):
             self._config()
         elif (match := _VIEW_PATH.match(path)) is not None:
             self._view(int(match.group(1)))
+        elif path in _PICTURES:
+            self._picture(_PICTURES[path])
         elif path in ("/api/hold", "/api/reset"):
             self._error(HTTPStatus.METHOD_NOT_ALLOWED, f"{path} needs POST", {"Allow": "POST"})
         else:
@@ -337,6 +346,31 @@ class _Handler(BaseHTTPRequestHandler):
             return
         self._send(HTTPStatus.OK, bytes(jpeg), "image/jpeg")
 
+    def _picture(self, method: str) -> None:
+        dashboard = self.server.dashboard
+        draw = getattr(dashboard.supervisor, method, None)
+        if not callable(draw):
+            self._error(HTTPStatus.NOT_FOUND, f"this supervisor has no {method}()")
+            return
+        if not dashboard.call_slots.acquire(timeout=dashboard.call_timeout_s):
+            self._error(HTTPStatus.SERVICE_UNAVAILABLE, "supervisor busy: earlier calls have not returned")
+            return
+        try:
+            png = draw()
+        except Exception as exc:
+            log.warning("dashboard: %s() failed: %s: %s", method, type(exc).__name__, exc)
+            self._error(HTTPStatus.SERVICE_UNAVAILABLE, f"supervisor.{method}() failed: {type(exc).__name__}: {exc}")
+            return
+        finally:
+            dashboard.call_slots.release()
+        if png is None:
+            self._error(HTTPStatus.SERVICE_UNAVAILABLE, f"no picture yet from supervisor.{method}()")
+            return
+        if not isinstance(png, (bytes, bytearray, memoryview)) or bytes(png[:8]) != _PNG_SIGNATURE:
+            self._error(HTTPStatus.SERVICE_UNAVAILABLE, f"supervisor.{method}() did not return PNG bytes")
+            return
+        self._send(HTTPStatus.OK, bytes(png), "image/png")
+
     # ------------------------------------------------------------------ actions
     def _read_json_body(self) -> dict | None:
         """The request body as a JSON object ({} when empty); None after answering 400/413."""
@@ -403,7 +437,8 @@ class DashboardServer:
     ----------
     supervisor : object
         Provides ``snapshot() -> dict``, ``view_jpeg(index) -> bytes | None``,
-        ``request_hold(reason=...)``, ``request_reset() -> bool`` and ``camera_names``.
+        ``request_hold(reason=...)``, ``request_reset() -> bool`` and ``camera_names``; optionally
+        ``occupancy_png()`` and ``coverage_png()`` (PNG bytes or None) for the occupancy pictures.
     host : str
         Address to bind. Loopback (``127.0.0.1``, ``::1``, ``localhost``) by default; any other
         address needs ``token``.

@@ -17,6 +17,9 @@ const dash = {
   lastSnapshot: null,
   viewSeq: [],          // frame_seq shown per view
   viewBusy: [],         // a fetch in flight per view
+  occupancySeq: -1,     // occupancy.frame_seq shown
+  occupancyBusy: false,
+  coverageShown: false,
   pollBusy: false,
   resetArmedUntil: 0,
   plots: {},
@@ -100,6 +103,72 @@ async function refreshView(i, seq) {
     noframe.classList.remove("hidden");
   } finally {
     dash.viewBusy[i] = false;
+  }
+}
+
+// ------------------------------------------------------------------ occupancy pictures
+// The occupancy picture is fetched when the snapshot's occupancy.frame_seq has moved (one request
+// in flight); the coverage map once (it is fixed for fixed cameras), again only after a failure.
+async function fetchPicture(url, imgId, noneId) {
+  const img = $(imgId), none = $(noneId);
+  const response = await fetch(url, { cache: "no-store", credentials: "same-origin" });
+  if (!response.ok) {
+    let message = `HTTP ${response.status}`;
+    try { message = (await response.json()).error || message; } catch (e) { /* not JSON */ }
+    none.textContent = message;
+    none.classList.remove("hidden");
+    return false;
+  }
+  const blob = await response.blob();
+  const previous = img.src;
+  img.src = URL.createObjectURL(blob);
+  none.classList.add("hidden");
+  if (previous.startsWith("blob:")) URL.revokeObjectURL(previous);
+  return true;
+}
+
+async function refreshOccupancy(seq) {
+  if (dash.occupancyBusy) return;
+  dash.occupancyBusy = true;
+  try {
+    if (await fetchPicture(`/api/occupancy.png?seq=${seq}`, "occupancy-img", "occupancy-none")) {
+      dash.occupancySeq = seq;
+      $("occupancy-img").dataset.seq = String(seq);
+    }
+  } catch (error) {
+    $("occupancy-none").textContent = `no picture: ${error}`;
+  } finally {
+    dash.occupancyBusy = false;
+  }
+}
+
+function pct(f) { return `${(100 * Number(f)).toFixed(1)} %`; }
+
+function showOccupancy(occupancy) {
+  const text = $("occupancy-text");
+  if (!occupancy) { text.textContent = "no occupancy yet"; return; }
+  const v = occupancy.voxels || {};
+  const obstacles = (occupancy.clusters || []).filter((c) => c.counts).length;
+  text.textContent = `${v.occupied ?? "?"} occupied voxels of ${fmt(occupancy.voxel_mm, 0)} mm, ` +
+    `${(occupancy.clusters || []).length} cluster(s), ${obstacles} obstacle(s)`;
+  text.classList.toggle("bad", obstacles > 0);
+  const seq = Number(occupancy.frame_seq);
+  if (isFinite(seq) && seq !== dash.occupancySeq) refreshOccupancy(seq);
+}
+
+async function showCoverage(coverage) {
+  const text = $("coverage-text");
+  if (!coverage) { text.textContent = "no coverage map (no occupancy grid)"; return; }
+  const worst = (coverage.bands || []).map((b) => `z ${fmt(b.z_min_mm, 0)}-${fmt(b.z_max_mm, 0)}: ${pct(b.below_two)}`).join(", ");
+  text.textContent = `fewer than two cameras: ${pct(coverage.below_two)} of the volume, none: ${pct(coverage.blind)}` +
+    (worst ? ` (${worst})` : "");
+  text.classList.toggle("bad", Number(coverage.below_two) > 0);
+  if (dash.coverageShown) return;
+  dash.coverageShown = true;  // one request; a failed one is tried again with the next snapshot
+  try {
+    if (!(await fetchPicture("/api/coverage.png", "coverage-img", "coverage-none"))) dash.coverageShown = false;
+  } catch (error) {
+    dash.coverageShown = false;
   }
 }
 
@@ -406,6 +475,8 @@ function showSnapshot(snapshot) {
   showEvents(snapshot.events);
   $("frame-seq").textContent = String(snapshot.frame_seq ?? "–");
   document.body.dataset.frameSeq = String(snapshot.frame_seq ?? "");
+  showOccupancy(snapshot.occupancy);
+  showCoverage(snapshot.coverage);
   drawCell($("top-view"), snapshot, 0, 1, ["x", "y"], "top");
   drawCell($("side-view"), snapshot, 0, 2, ["x", "z"], "side");
   const seq = Number(snapshot.frame_seq);

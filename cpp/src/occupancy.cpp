@@ -158,6 +158,11 @@ int squaredDistanceToNotFree(const cv::Mat& labels, int camera, int S, std::vect
   return (any_free ? 1 : 0) | (any_foreground ? 2 : 0);
 }
 
+// dst[k] = src[k] for values known to fit (restrict: lets the loop vectorise).
+void narrowCopy(const uint16_t* __restrict src, size_t n, uint8_t* __restrict dst) {
+  for (size_t k = 0; k < n; ++k) dst[k] = static_cast<uint8_t>(src[k]);
+}
+
 struct UnionFind {
   std::vector<int32_t> parent;
   explicit UnionFind(size_t n) : parent(n) { std::iota(parent.begin(), parent.end(), 0); }
@@ -408,11 +413,15 @@ void OccupancyGrid::update(const std::vector<cv::Mat>& labels, const std::vector
 
   // 1. Distance transforms.
   auto t0 = Clock::now();
-  std::vector<std::vector<uint16_t>> d2(cameras_.size()), d2_pooled(cameras_.size());
+  // Scratch images live per thread and are reused: fresh multi-megabyte buffers would cost page
+  // faults on every set.
+  thread_local std::vector<std::vector<uint16_t>> d2, d2_pooled;
+  d2.resize(cameras_.size());
+  d2_pooled.resize(cameras_.size());
   std::vector<int> label_flags(cameras_.size(), 0);  // bit 0: some pixel free, bit 1: some FOREGROUND
   {
-    std::vector<uint8_t> g;
-    std::vector<uint16_t> pad;
+    thread_local std::vector<uint8_t> g;
+    thread_local std::vector<uint16_t> pad;
     for (size_t c = 0; c < cameras_.size(); ++c) {
       const cv::Mat& l = labels[c];
       label_flags[c] = squaredDistanceToNotFree(l, static_cast<int>(c), saturation_px_, &g, &pad, &d2[c]);
@@ -508,6 +517,31 @@ void OccupancyGrid::update(const std::vector<cv::Mat>& labels, const std::vector
         }
       }
     uint8_t* st = state.data();
+    // Voxel by voxel, cameras in turn, first proof wins. D^2 is read as uint8 when every value
+    // fits (S^2 <= 255): a third of the cache footprint of the random reads.
+    const bool narrow = saturation_px_ * saturation_px_ <= 255;
+    thread_local std::vector<std::vector<uint8_t>> d2_8;
+    d2_8.resize(narrow ? n_cams : 0);
+    std::vector<const uint8_t*> dists8(n_cams);
+    for (size_t i = 0; i < d2_8.size(); ++i) {
+      const std::vector<uint16_t>& wide = d2[witnesses[i]];
+      d2_8[i].resize(wide.size());
+      narrowCopy(wide.data(), wide.size(), d2_8[i].data());
+      dists8[i] = d2_8[i].data();
+    }
+    auto testVoxels = [&](const auto& dist_of, int64_t base, int iz0, int iz1) {
+      for (int iz = iz0; iz < iz1; ++iz) {
+        const int64_t v = base + iz;
+        if (st[v] != kOccupied) continue;
+        for (size_t c = 0; c < n_cams; ++c) {
+          const uint32_t e = tabs[c][v];
+          if (e != kNotInView && uint32_t(dist_of[c][e >> pshift[c]]) > ((e & mask[c]) << tshift[c])) {
+            st[v] = kFree;
+            break;
+          }
+        }
+      }
+    };
     for (int ix = 0; ix < nx; ++ix)
       for (int iy = 0; iy < ny; ++iy) {
         const int64_t base = flatIndex(ix, iy, 0);
@@ -527,17 +561,8 @@ void OccupancyGrid::update(const std::vector<cv::Mat>& labels, const std::vector
             ++bz;
             continue;
           }
-          for (int iz = bz * kBlock; iz < z1; ++iz) {
-            const int64_t v = base + iz;
-            if (st[v] != kOccupied) continue;
-            for (size_t c = 0; c < n_cams; ++c) {
-              const uint32_t e = tabs[c][v];
-              if (e != kNotInView && dists[c][e >> pshift[c]] > ((e & mask[c]) << tshift[c])) {
-                st[v] = kFree;
-                break;
-              }
-            }
-          }
+          if (narrow) testVoxels(dists8, base, bz * kBlock, z1);
+          else testVoxels(dists, base, bz * kBlock, z1);
           ++bz;
         }
       }

@@ -79,6 +79,10 @@ def test_states_have_their_colours_and_priority_along_the_line_of_sight():
     assert _colour_at(pic.image, _expected_px(robot, top)) == COLOURS["robot"]
     xz = pic.panels["xz"]
     assert _colour_at(pic.image, _expected_px(seen - [0, 0, 300], xz)) == COLOURS["robot"]
+    # the arm over the volume it hides: robot is drawn over hidden voxels of the same column
+    grid[_index(hidden + [0, 0, 400])] = 2
+    pic = occupancy_views(grid, ORIGIN, VOXEL, evidence=evidence, px_per_mm=0.4)
+    assert _colour_at(pic.image, _expected_px(hidden, pic.panels["top"])) == COLOURS["robot"]
 
 
 def test_boxes_are_outlined_where_their_corners_are_and_not_inside():

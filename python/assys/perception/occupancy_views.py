@@ -256,7 +256,7 @@ def occupancy_views(grid, origin_mm, voxel_mm, boxes: Sequence = (), *, evidence
     """Top (x-y) and side (x-z, y-z) views of the voxel grid with the clusters' boxes.
 
     Each view is an orthographic projection along the third axis: a cell shows the most important
-    state along its line of sight (occupied seen > occupied hidden > robot > blind > free).
+    state along its line of sight (occupied and seen > robot > occupied hidden > blind > free).
 
     Parameters
     ----------
@@ -300,7 +300,8 @@ def occupancy_views(grid, origin_mm, voxel_mm, boxes: Sequence = (), *, evidence
     occ = g == OCCUPIED
     seen = occ if ev is None else occ & (ev > 0)
     hidden = np.zeros_like(occ) if ev is None else occ & (ev == 0)
-    layers = [("blind", g == BLIND), ("robot", g == ROBOT), ("hidden", hidden), ("occupied", seen)]
+    # Painted in this order, each over the last: the arm stays visible over the volume it hides.
+    layers = [("blind", g == BLIND), ("hidden", hidden), ("robot", g == ROBOT), ("occupied", seen)]
 
     panels = {
         "top": Panel("top", (0, 1), (margin_l, margin_t, wx, wy), ((lo[0], hi[0]), (lo[1], hi[1]))),
@@ -344,8 +345,17 @@ def occupancy_views(grid, origin_mm, voxel_mm, boxes: Sequence = (), *, evidence
     _text(img, f"{nocc} occupied voxels of {voxel:g} mm = {nocc * voxel ** 3 / 1e9:.3f} m^3", (lx, y + 6), 0.42)
     _text(img, f"{len(box_list)} box(es)", (lx, y + 26), 0.42)
     if title:
-        _text(img, title, (10, 22), 0.55)
+        _text(img, _fit(title, width - 20, 0.55), (10, 22), 0.55)
     return Picture(img, panels)
+
+
+def _fit(text: str, width_px: int, scale: float) -> str:
+    """``text`` shortened with "..." so that it fits ``width_px`` at font ``scale``."""
+    if cv2.getTextSize(text, _FONT, scale, 1)[0][0] <= width_px:
+        return text
+    while text and cv2.getTextSize(text + "...", _FONT, scale, 1)[0][0] > width_px:
+        text = text[:-1]
+    return text + "..."
 
 
 # --------------------------------------------------------------------------- over the camera images

@@ -250,3 +250,25 @@ def test_named_box_materials_render_as_named(clean):
     assert (grey > 200).sum() > 30 and (grey < 70).sum() > 5
     with pytest.raises(ValueError):
         box_material("marble")
+
+
+@pytest.mark.parametrize("index", range(4))
+def test_suite_pictures_change_exactly_where_the_truth_says(clean, index):
+    """Mixed-suite scenes with every effect: against the same frame of the empty cell (same
+    exposure and jitter), the obstacles' pixels change and nothing changes away from the
+    obstacles and their shadows."""
+    scene = list(mixed_suite(21, 1, start=index))[0]
+    empty = scene.background()
+    for v in range(3):
+        img = clean.render(scene, v).astype(np.int16)
+        bg = clean.render(empty, v).astype(np.int16)
+        truth = clean.view_truth(scene, v)
+        diff = np.abs(img - bg).max(axis=2)
+        # any darkening at all (truth.shadow stops at 2 %, a soft penumbra fades out beyond it)
+        changed = (truth.obstacle | (truth.shadow_factor < 0.999) | (truth.category == 5)).astype(np.uint8)
+        far = ~cv2.dilate(changed, np.ones((7, 7), np.uint8)).astype(bool)
+        # a darkening of < 0.1 % can still flip a pixel's rounding by one level, nothing more
+        assert diff[far].max() <= 1 and (diff[far] > 0).mean() < 1e-3
+        inner = cv2.erode(truth.obstacle.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+        if inner.sum() > 100:
+            assert (diff[inner] > 0).mean() > 0.95

@@ -272,3 +272,22 @@ def test_suite_pictures_change_exactly_where_the_truth_says(clean, index):
         inner = cv2.erode(truth.obstacle.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
         if inner.sum() > 100:
             assert (diff[inner] > 0).mean() > 0.95
+
+
+def test_mixed_scenes_with_the_arm_keep_it_clear_of_the_obstacles(clean):
+    from assys.sim.shapes import contains
+
+    with_arm = [s for s in mixed_suite(8, 12, arm_probability=1.0)]
+    without = list(mixed_suite(8, 12))
+    # the arm is drawn last: the same scenes otherwise
+    for a, b in zip(with_arm, without):
+        np.testing.assert_array_equal(a.jitter_px, b.jitter_px)
+    armed = [s for s in with_arm if s.arm]
+    assert len(armed) >= 8
+    for s in armed:
+        grid = occupancy_truth(s, WORKSPACE_MIN_MM - [300, 300, 0], (90, 110, 100), 20.0)
+        centres = (np.argwhere(grid) + 0.5) * 20.0 + (WORKSPACE_MIN_MM - [300, 300, 0])
+        for cap in s.arm:
+            assert not contains(cap, centres, 100.0).any()
+    truth = clean.view_truth(armed[0], 0)
+    assert truth.arm.sum() > 500  # the arm is in view and labelled

@@ -53,6 +53,7 @@ __all__ = [
     "detection_scene",
     "empty_scene",
     "mixed_scene",
+    "random_arm",
     "detection_suite",
     "empty_suite",
     "mixed_suite",
@@ -297,15 +298,42 @@ def _fits(ob: Obstacle, placed: list, lo, hi, gap_mm: float = 80.0) -> bool:
 NON_BOX_KINDS = ("cylinder", "l_shape", "table", "person", "prism")
 
 
+def random_arm(rng: np.random.Generator, obstacles=(), clearance_mm: float = 150.0, tries: int = 50):
+    """Link capsules of the Arc Mate 100iB at random joints (J1 +-70, J2 -30..45, J3 -40..40,
+    J4-J6 anywhere in +-180 / +-120), at least ``clearance_mm`` from every obstacle (checked on a
+    30 mm grid of points inside them); None if no such pose was found in ``tries``."""
+    from ..robot.kinematics import link_segments
+    from .shapes import Capsule, aabb, contains
+
+    inside = []
+    for ob in obstacles:
+        for prim in ob.parts:
+            lo, hi = aabb(prim)
+            axes = [np.arange(lo[a], hi[a] + 30.0, 30.0) for a in range(3)]
+            grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+            inside.append(grid[contains(prim, grid)])
+            inside.append(np.asarray(aabb(prim)).reshape(2, 3))
+    pts = np.vstack(inside) if inside else np.zeros((0, 3))
+    for _ in range(tries):
+        joints = [rng.uniform(-70, 70), rng.uniform(-30, 45), rng.uniform(-40, 40), rng.uniform(-180, 180),
+                  rng.uniform(-120, 120), rng.uniform(-180, 180)]
+        caps = [Capsule(p0, p1, r) for p0, p1, r in link_segments(joints)]
+        if len(pts) == 0 or not any(contains(c, pts, clearance_mm).any() for c in caps):
+            return tuple(caps)
+    return None
+
+
 def mixed_scene(rng: np.random.Generator, non_box_probability: float = 0.35, n_obstacles=None,
                 volume_min_mm=None, volume_max_mm=None, outside_probability: float = 0.3,
-                n_views: int = 3) -> CellScene:
+                n_views: int = 3, arm_probability: float = 0.0) -> CellScene:
     """One to three obstacles with every effect (see the module docstring).
 
     The first box (if any) is ``scene.obstacle`` with ``scene.obstacle_material`` (so the
     corner ground truth of :func:`~assys.sim.ground_truth.ground_truth` applies); the other
     obstacles are in ``scene.obstacles``. With probability ``non_box_probability`` the scene
-    holds a non-box obstacle (cylinder, L-shape, table, person or prism)."""
+    holds a non-box obstacle (cylinder, L-shape, table, person or prism). With probability
+    ``arm_probability`` the arm stands at a random pose clear of the obstacles (drawn after
+    everything else, so ``arm_probability=0`` leaves the scenes as they were)."""
     lo, hi = _volume(volume_min_mm, volume_max_mm)
     n = int(rng.integers(1, 4)) if n_obstacles is None else int(n_obstacles)
     want_non_box = rng.random() < non_box_probability
@@ -338,7 +366,12 @@ def mixed_scene(rng: np.random.Generator, non_box_probability: float = 0.35, n_o
                       obstacle_material=first_box.materials[0] if first_box else None,
                       obstacles=tuple(placed), outside=outside,
                       floor=random_floor(rng, volume_min_mm=lo, volume_max_mm=hi), lighting=lighting)
-    return with_frame_effects(scene, rng, n_views)
+    scene = with_frame_effects(scene, rng, n_views)
+    if arm_probability > 0 and rng.random() < arm_probability:
+        arm = random_arm(rng, ([first_box] if first_box else []) + placed)
+        if arm is not None:
+            scene = replace(scene, arm=arm)
+    return scene
 
 
 def _suite(make, seed: int, n: int, start: int = 0, **kwargs) -> Iterator[CellScene]:

@@ -252,3 +252,24 @@ def test_assys_reconstruct_writes_the_occupancy_pictures(tmp_path):
     assert over.shape == (480, 3 * 640, 3)
     cov = cv2.imread(str(tmp_path / "coverage.png"))
     assert np.count_nonzero(np.all(cov == COLOURS["cov3"], axis=2)) > 1000
+
+
+def test_assys_coverage_writes_the_map_and_prints_the_bands(tmp_path, capsys, cams):
+    import cv2
+
+    from assys.cli import main
+    from assys.occupancy import Occupancy
+
+    out = tmp_path / "cov.png"
+    assert main(["coverage", "--min", "-300", "-1400", "0", "--max", "2100", "1400", "2000", "--voxel", "40",
+                 "--band", "400", "--outline", "300", "-800", "1500", "800", "--out", str(out)]) == 0
+    img = cv2.imread(str(out))
+    assert img is not None and img.shape[1] > 600
+    printed = capsys.readouterr().out
+    bands = Occupancy(cams, (-300, -1400, 0), (2100, 1400, 2000), 40.0).coverage_summary(400.0)
+    assert len(bands) == 6  # five 400 mm bands and the whole volume
+    for b in bands[:-1]:  # every band's "< 2 cameras" figure as the Occupancy computes it
+        row = next(line for line in printed.splitlines() if line.strip().startswith(f"{b.z_min_mm:.0f}-{b.z_max_mm:.0f}"))
+        assert row.split()[-1] == f"{100 * b.fraction_below_two:.1f}%"
+    assert bands[0].fraction_below_two < bands[-2].fraction_below_two  # blind towards the ceiling
+    assert np.count_nonzero(np.all(img == COLOURS["cov0"], axis=2)) > 1000

@@ -16,6 +16,7 @@ COMMAND_MODULES = [
     "assys.app.run",
     "assys.app.replay",
     "assys.app.reconstruct",
+    "assys.app.coverage",
     "assys.calibration.cli",
     "assys.cameras.cli",
     "assys.sim.cli",

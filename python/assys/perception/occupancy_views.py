@@ -589,9 +589,12 @@ def coverage_map(coverage, origin_mm, voxel_mm, band_mm: float = 400.0, *, camer
         cv2.rectangle(img, (x, y - 11), (x + 12, y + 1), COLOURS[key], -1)
         _text(img, label, (x + 18, y), 0.45)
         x += 40 + cv2.getTextSize(label, _FONT, 0.45, 1)[0][0]
-    _text(img, "each cell: the fewest cameras seeing any voxel of that column in the band; "
-               "triangles: cameras", (margin_l, y + 22), 0.4)
-    _text(img, title or f"camera coverage of the guarded volume, {voxel:g} mm voxels", (10, 24), 0.55)
+    note = "each cell: the fewest cameras seeing any voxel of that column in the band; triangles: cameras"
+    if outline_mm is not None:
+        note += "; dashed: the outline given"
+    _text(img, _fit(note, width - margin_l - 10, 0.4), (margin_l, y + 22), 0.4)
+    _text(img, _fit(title or f"camera coverage of the guarded volume, {voxel:g} mm voxels", width - 20, 0.55),
+          (10, 24), 0.55)
     return Picture(img, panels)
 
 

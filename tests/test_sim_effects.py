@@ -291,3 +291,15 @@ def test_mixed_scenes_with_the_arm_keep_it_clear_of_the_obstacles(clean):
             assert not contains(cap, centres, 100.0).any()
     truth = clean.view_truth(armed[0], 0)
     assert truth.arm.sum() > 500  # the arm is in view and labelled
+
+
+def test_gallery_writes_one_panel_per_effect(tmp_path):
+    from assys.sim.gallery import gallery_scenes, main
+
+    out = tmp_path / "g.png"
+    assert main([str(out), "--scale", "0.25"]) == 0
+    img = cv2.imread(str(out))
+    panels = len(gallery_scenes()) + 3  # + jitter difference + two truth overlays
+    rows = -(-panels // 4)
+    assert img.shape == (rows * 120, 4 * 160, 3)
+    assert main([str(out), "--view", "5"]) == 2

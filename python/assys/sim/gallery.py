@@ -1,6 +1,6 @@
 """A picture of every simulator effect (issue 12 part 5), one panel each, for a person to check.
 
-    python -m assys.sim.gallery out/sim_gallery.png [--view 0] [--scale 0.5]
+    python -m assys.sim.gallery [out/sim_gallery.png] [--view 0] [--scale 0.5]
 
 Panels: the legacy scene, materials (tape, label, cardboard; floor grey, dark, white, blue),
 cylinder test pieces, non-box obstacles, floors with paint, hard / soft / two-light shadows, a
@@ -130,7 +130,8 @@ def render_gallery(view: int = 0, scale: float = 0.5, seed: int = 1) -> tuple[np
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m assys.sim.gallery", description=__doc__.splitlines()[0])
-    ap.add_argument("out", type=Path, help="PNG file to write")
+    ap.add_argument("out", type=Path, nargs="?", default=Path("out/sim_gallery.png"),
+                    help="PNG file to write (default out/sim_gallery.png)")
     ap.add_argument("--view", type=int, default=0, help="camera index 0-2")
     ap.add_argument("--scale", type=float, default=0.5, help="panel scale")
     args = ap.parse_args(argv)

@@ -172,8 +172,7 @@ def _frame_panel(img, panel: Panel, title: str) -> None:
                 size = cv2.getTextSize(label, _FONT, 0.35, 1)[0]
                 _text(img, label, (left - 7 - size[0], y + 4), 0.35)
             t += step
-    m = lines > 0
-    img[m] = (0.65 * img[m] + 0.35 * np.array(_GRIDLINE_BLEND, float)).astype(np.uint8)
+    _blend(img, lines, _GRIDLINE_BLEND, 0.35)
     cv2.rectangle(img, (left - 1, top - 1), (left + w, top + h), _AXIS, 1)
     hname, vname = (_AXIS_NAMES[a] + " (mm)" for a in panel.axes)
     size = cv2.getTextSize(hname, _FONT, 0.4, 1)[0]
@@ -188,11 +187,10 @@ def _paint_cells(img, panel: Panel, colour_img: np.ndarray, mask: np.ndarray) ->
     left, top, w, h = panel.rect_px
     # rows = vertical axis flipped (v up), columns = horizontal axis
     cells = np.transpose(colour_img, (1, 0, 2))[::-1]
-    m = np.transpose(mask, (1, 0))[::-1].astype(np.uint8)
-    big = cv2.resize(cells, (w, h), interpolation=cv2.INTER_NEAREST)
-    big_m = cv2.resize(m, (w, h), interpolation=cv2.INTER_NEAREST).astype(bool)
-    roi = img[top:top + h, left:left + w]
-    roi[big_m] = big[big_m]
+    m = np.ascontiguousarray(np.transpose(mask, (1, 0))[::-1]).astype(np.uint8)
+    big = cv2.resize(np.ascontiguousarray(cells), (w, h), interpolation=cv2.INTER_NEAREST)
+    big_m = cv2.resize(m, (w, h), interpolation=cv2.INTER_NEAREST)
+    cv2.copyTo(big, big_m, img[top:top + h, left:left + w])
 
 
 def _box_outline(img, panel: Panel, box: Box, colour, thickness=2, dashed=False) -> None:
@@ -295,7 +293,8 @@ def occupancy_views(grid, origin_mm, voxel_mm, boxes: Sequence = (), *, evidence
     legend_w = 250
     width = margin_l + wx + gap + max(wy, legend_w) + 20
     height = margin_t + wy + gap + wz + 45
-    img = np.full((height, width, 3), _BG, np.uint8)
+    img = np.empty((height, width, 3), np.uint8)
+    img[:] = _BG
 
     occ = g == OCCUPIED
     seen = occ if ev is None else occ & (ev > 0)
@@ -557,7 +556,8 @@ def coverage_map(coverage, origin_mm, voxel_mm, band_mm: float = 400.0, *, camer
     legend_h = 50
     width = margin_l + columns * (wx + gap_x)
     height = margin_t + rows * (wy + gap_y) + legend_h
-    img = np.full((height, width, 3), _BG, np.uint8)
+    img = np.empty((height, width, 3), np.uint8)
+    img[:] = _BG
     palette = np.array([COLOURS["cov0"], COLOURS["cov1"], COLOURS["cov2"], COLOURS["cov3"]], np.uint8)
     panels = {}
     order = list(enumerate(starts))  # lowest band first, reading order
@@ -600,7 +600,7 @@ def coverage_map(coverage, origin_mm, voxel_mm, band_mm: float = 400.0, *, camer
 
 def encode_png(image: np.ndarray) -> bytes:
     """PNG bytes of a BGR picture; RuntimeError if OpenCV cannot encode it."""
-    ok, buf = cv2.imencode(".png", image)
+    ok, buf = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 1])  # fast; flat colours compress anyway
     if not ok:
         raise RuntimeError("PNG encoding failed")
     return buf.tobytes()

@@ -10,6 +10,8 @@ const COLORS = {
   obstacle: "#ff4d4d", obstacleFill: "rgba(255, 77, 77, 0.28)", tcp: "#e040fb", base: "#9aa6b2",
 };
 
+const OCCUPANCY_MIN_MS = 500;
+
 const dash = {
   refreshMs: 200,
   cameraNames: [],
@@ -19,6 +21,7 @@ const dash = {
   viewBusy: [],         // a fetch in flight per view
   occupancySeq: -1,     // occupancy.frame_seq shown
   occupancyBusy: false,
+  occupancyAt: 0,       // performance.now() of the last occupancy request
   coverageShown: false,
   pollBusy: false,
   resetArmedUntil: 0,
@@ -152,8 +155,12 @@ function showOccupancy(occupancy) {
   text.textContent = `${v.occupied ?? "?"} occupied voxels of ${fmt(occupancy.voxel_mm, 0)} mm, ` +
     `${(occupancy.clusters || []).length} cluster(s), ${obstacles} obstacle(s)`;
   text.classList.toggle("bad", obstacles > 0);
+  // At most every OCCUPANCY_MIN_MS: drawing the picture costs the supervisor's machine ~0.1 s of CPU.
   const seq = Number(occupancy.frame_seq);
-  if (isFinite(seq) && seq !== dash.occupancySeq) refreshOccupancy(seq);
+  if (isFinite(seq) && seq !== dash.occupancySeq && performance.now() - dash.occupancyAt >= OCCUPANCY_MIN_MS) {
+    dash.occupancyAt = performance.now();
+    refreshOccupancy(seq);
+  }
 }
 
 async function showCoverage(coverage) {

@@ -45,6 +45,7 @@ target_compile_options(assys_core PRIVATE -O3)
 set_source_files_properties(${PROJECT_SOURCE_DIR}/cpp/src/change_detection.cpp PROPERTIES COMPILE_OPTIONS -fno-trapping-math)  # float compares vectorise
 # the clearance certificate reproduces the Python arithmetic bit for bit: no FMA contraction
 set_source_files_properties(${PROJECT_SOURCE_DIR}/cpp/src/clearance.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
+set_source_files_properties(${PROJECT_SOURCE_DIR}/cpp/src/route.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 
 if(ASSYS_BUILD_PYTHON)
   find_package(Python COMPONENTS Interpreter Development.Module REQUIRED)

@@ -11,6 +11,7 @@ void register_matching(py::module_& m);
 void register_clearance(py::module_& m);
 void register_change_detection(py::module_& m);
 void register_occupancy(py::module_& m);
+void register_route(py::module_& m);
 
 PYBIND11_MODULE(_core, m) {
   m.doc() = "assys C++ core: camera model, epipolar geometry, triangulation, CSS corners, matching";
@@ -23,4 +24,5 @@ PYBIND11_MODULE(_core, m) {
   register_clearance(m);
   register_change_detection(m);
   register_occupancy(m);
+  register_route(m);
 }

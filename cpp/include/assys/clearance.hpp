@@ -131,6 +131,7 @@ class ClearanceModel {
   const ZBox& box(int k) const { return boxes_[k]; }
   double required() const { return required_; }  // r + clearance
   double wristLever() const { return wrist_lever_; }
+  const CellWorkspace& workspace() const { return workspace_; }
   std::string constraintName(int k) const;
 
   // Slack (mm) of constraint k with the TCP at p and tool z axis z (world). With exact = false

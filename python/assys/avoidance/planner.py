@@ -13,6 +13,11 @@ reason, at the step limit, when the goal distance has not improved for ``stall_s
 or when a pose repeats (oscillation). Commands are every ``decimation``-th waypoint, and a
 command segment that cannot itself be certified is split back onto the waypoints in between,
 so the decimated motion is exactly as safe as the full one.
+
+The decisions stay here and the rule base in FLL; the pure geometry they read each step (the
+governing box, its frame, the line gap, the route lengths) and the plan's arrays (decimation,
+W, P, R, increments) are the C++ core's ``cpp/include/assys/route.hpp``, computed operation by
+operation as the Python they replaced (plans bit-identical; ``bench/bench_avoidance.py --identity``).
 """
 
 from __future__ import annotations
@@ -25,16 +30,15 @@ from typing import List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
+from .. import _core
 from ..box import Box
 from ..config_tables import check_fields
 from ..transforms import (
     quat_angle,
-    quat_from_pose,
-    quat_mul,
+    quat_from_matrix,
     quat_rotate_towards,
     quat_slerp,
-    tool_z,
-    wpr_from_quats,
+    rotation_from_wpr,
 )
 from .clearance import ClearanceModel, Tool, Workspace
 from .fll import load_fll
@@ -57,48 +61,7 @@ _LINE_SLACK = 10.0  # mm: a straight way this much closer to the box than the go
 _FAR = 1.0e6  # free gap used when no box is within the influence distance; also caps route lengths
 
 
-_TWO_PI = 2.0 * math.pi
 _ONE_DEG = math.radians(1.0)
-
-
-def _taut(points, turn_sign: float) -> float:
-    """Length of the taut string through ``points`` (2D) that keeps an obstacle on one side.
-
-    Corners where the string would turn against ``turn_sign`` (+1: left turns only, the
-    obstacle on the left) do not touch it and are dropped (one Graham-scan pass).
-    """
-    stack = []
-    for pt in points:
-        while len(stack) >= 2:
-            (ax, ay), (bx, by) = stack[-2], stack[-1]
-            cross = (bx - ax) * (pt[1] - by) - (by - ay) * (pt[0] - bx)
-            if cross * turn_sign > 0.0:
-                break
-            stack.pop()
-        stack.append(pt)
-    return sum(map(math.dist, stack, stack[1:]))
-
-
-def _around_ccw(u, g, hx: float, hy: float, corner_ok=(True, True, True, True), corner_angles=None) -> float:
-    """Length of the shortest plan-view path from ``u`` to ``g`` (box frame, mm) around the
-    rectangle ``|x| <= hx, |y| <= hy`` travelling counter-clockwise (about +z); ``_FAR`` when
-    it passes a corner ``corner_ok`` rules out (corners in the order (hx, -hy), (hx, hy),
-    (-hx, hy), (-hx, -hy)). ``corner_angles`` are the corners' ``atan2`` if already known."""
-    corners = ((hx, -hy), (hx, hy), (-hx, hy), (-hx, -hy))
-    if corner_angles is None:
-        corner_angles = [math.atan2(c[1], c[0]) for c in corners]
-    a_u = math.atan2(u[1], u[0])
-    sweep = (math.atan2(g[1], g[0]) - a_u) % _TWO_PI
-    passed = sorted([((corner_angles[0] - a_u) % _TWO_PI, 0), ((corner_angles[1] - a_u) % _TWO_PI, 1),
-                     ((corner_angles[2] - a_u) % _TWO_PI, 2), ((corner_angles[3] - a_u) % _TWO_PI, 3)])
-    path = [(u[0], u[1])]
-    for a, k in passed:
-        if a < sweep:
-            if not corner_ok[k]:
-                return _FAR
-            path.append(corners[k])
-    path.append((g[0], g[1]))
-    return _taut(path, 1.0)
 
 
 def route_lengths(u, g, hx: float, hy: float, hz: float,
@@ -110,37 +73,12 @@ def route_lengths(u, g, hx: float, hy: float, hz: float,
     the footprint the plan-view line crosses. Around a side: the taut plan-view path around the
     footprint, with the height change spread along it (exact for a box standing on the floor).
     A side route is ``_FAR`` when ``u`` or ``g`` is above the footprint (it cannot go around)
-    or when it passes a footprint corner that ``corner_ok`` rules out (see :func:`_around_ccw`).
+    or when it passes a footprint corner that ``corner_ok`` rules out (corners in the order
+    (hx, -hy), (hx, hy), (-hx, hy), (-hx, -hy)). The computation is the C++ core's
+    (``cpp/include/assys/route.hpp``); the planner reads it through :class:`_core.RouteView`.
     """
-    direct = math.dist(u, g)
-    dx, dy = g[0] - u[0], g[1] - u[1]
-    d_h = math.hypot(dx, dy)
-    # plan-view line against the footprint (slabs x then y)
-    t_in, t_out = 0.0, 1.0
-    for p0, d, h in ((u[0], dx, hx), (u[1], dy, hy)):
-        if d == 0.0:
-            if abs(p0) > h:
-                t_in, t_out = 1.0, 0.0
-            continue
-        t1, t2 = (-h - p0) / d, (h - p0) / d
-        near = t2 if t2 < t1 else t1  # min(t1, t2)
-        far = t2 if t2 > t1 else t1  # max(t1, t2)
-        if near > t_in:
-            t_in = near
-        if far < t_out:
-            t_out = far
-    if t_in >= t_out:
-        top = direct
-    else:
-        top = _taut([(0.0, u[2]), (t_in * d_h, hz), (t_out * d_h, hz), (d_h, g[2])], -1.0)
-    if (abs(u[0]) < hx and abs(u[1]) < hy) or (abs(g[0]) < hx and abs(g[1]) < hy):
-        return top, _FAR, _FAR
-    rise = g[2] - u[2]
-    angles = (math.atan2(-hy, hx), math.atan2(hy, hx), math.atan2(hy, -hx), math.atan2(-hy, -hx))
-    ccw = math.hypot(_around_ccw(u, g, hx, hy, corner_ok, angles), rise)
-    mirrored = (corner_ok[1], corner_ok[0], corner_ok[3], corner_ok[2])  # y -> -y swaps the corners
-    cw = math.hypot(_around_ccw((u[0], -u[1]), (g[0], -g[1]), hx, hy, mirrored, angles), rise)
-    return top, ccw, cw
+    return _core.route_lengths(tuple(map(float, u)), tuple(map(float, g)), float(hx), float(hy), float(hz),
+                               tuple(bool(c) for c in corner_ok))
 
 
 @functools.lru_cache(maxsize=16)
@@ -355,25 +293,6 @@ def _as_pose(name: str, pose) -> np.ndarray:
     return arr
 
 
-def _wpr_poses(points: Sequence[Tuple[float, float, float]], quats: Sequence[tuple]) -> np.ndarray:
-    out = np.empty((len(points), 6))
-    out[:, :3] = points
-    out[:, 3:] = wpr_from_quats(quats)
-    return out
-
-
-def _rotvec_deg(q0, q1) -> Tuple[float, float, float]:
-    """World-frame rotation vector (deg; axis times angle) of the rotation taking q0 to q1."""
-    qd = quat_mul(q1, (q0[0], -q0[1], -q0[2], -q0[3]))
-    if qd[0] < 0:
-        qd = tuple(-c for c in qd)
-    s = math.sqrt(qd[1] ** 2 + qd[2] ** 2 + qd[3] ** 2)
-    if s < 1e-12:
-        return 0.0, 0.0, 0.0
-    k = math.degrees(2.0 * math.atan2(s, qd[0])) / s
-    return k * qd[1], k * qd[2], k * qd[3]
-
-
 def plan_avoidance(start_pose, goal_pose, obstacles: Sequence[Box], tool: Optional[Tool] = None,
                    config: Optional[AvoidanceConfig] = None) -> AvoidancePlan:
     """Plan the alternative path from ``start_pose`` to ``goal_pose`` around ``obstacles``.
@@ -425,12 +344,12 @@ def plan_avoidance(start_pose, goal_pose, obstacles: Sequence[Box], tool: Option
     model = ClearanceModel(boxes, tool, cfg.clearance_mm, cfg.workspace)
     step = cfg.step_mm
     max_rot = math.radians(cfg.max_rotation_step_deg)
-    req = model.required
 
     p = (float(start[0]), float(start[1]), float(start[2]))
-    q = quat_from_pose(start)
+    # quat_from_pose without matrix_from_pose's checks and 4x4 (the poses are checked above)
+    q = quat_from_matrix(rotation_from_wpr(*start[3:]))
     pg = (float(goal[0]), float(goal[1]), float(goal[2]))
-    qg = quat_from_pose(goal)
+    qg = quat_from_matrix(rotation_from_wpr(*goal[3:]))
 
     points: List[tuple] = [p]
     quats: List[tuple] = [q]
@@ -446,28 +365,11 @@ def plan_avoidance(start_pose, goal_pose, obstacles: Sequence[Box], tool: Option
             what = ", ".join(f"{n} (slack {s:.1f} mm)" for n, s in bad)
             return finish(False, f"{label} violates {what}; not moving")
 
-    reach_corner = cfg.workspace.reach_mm - model.wrist_lever
-    corner_cache = {}
-
-    def corner_reach(k: int) -> Tuple[bool, bool, bool, bool]:
-        # a side route holds the tool level, pointing at the side: the wrist then sits a whole
-        # lever further out, so a corner beyond reach - lever cannot be passed that way
-        ok = corner_cache.get(k)
-        if ok is None:
-            box = boxes[k]
-            bhx, bhy, _ = box.half_size_mm
-            hx, hy = bhx + req, bhy + req
-            bx, by = float(box.center_mm[0]), float(box.center_mm[1])
-            flags = []
-            for cx, cy in ((hx, -hy), (hx, hy), (-hx, hy), (-hx, -hy)):
-                wx, wy, _ = box.world_from_box_direction((cx, cy, 0.0))
-                flags.append(math.hypot(bx + wx, by + wy) <= reach_corner)
-            ok = tuple(flags)
-            corner_cache[k] = ok
-        return ok
+    # the governing box seen from the TCP (C++: nearest box, box-frame points, line gap, ways)
+    govern = _core.RouteView(model, cfg.influence_mm, _LINE_SLACK).view
 
     lever = tool.length_mm
-    motion_is_clear, nearest_box = model.motion_is_clear, model.nearest_box  # bound once: the inner loop
+    motion_is_clear = model.motion_is_clear  # bound once: the inner loop
     best_metric = math.dist(p, pg) + lever * quat_angle(q, qg)
     since_best = 0
     n_in = len(ENGINE_INPUTS)
@@ -491,25 +393,19 @@ def plan_avoidance(start_pose, goal_pose, obstacles: Sequence[Box], tool: Option
                 continue
 
         # governing box: the one whose grown surface is nearest to the TCP
-        k_gov, gov_gap = nearest_box(p)
-        if k_gov >= 0 and gov_gap <= cfg.influence_mm:
-            gov = boxes[k_gov]
-            u, ug = gov.box_from_world_point(p), gov.box_from_world_point(pg)
-            ghx, ghy, ghz = gov.half_size_mm
-            hx, hy, hz = ghx + req, ghy + req, ghz + req
-            # the straight TCP-goal line against the box, relative to the goal's own gap (up to
-            # 10 mm): < 0 when the line runs closer to the box than the goal itself does
-            line_gap = model.box_segment_distance(k_gov, p, pg) - req \
-                - min(model.box_point_distance(k_gov, pg) - req, _LINE_SLACK)
-            if line_gap < 0.0:
-                top_len, ccw_len, cw_len = route_lengths(u, ug, hx, hy, hz, corner_reach(k_gov))
-                way_top, way_turn = top_len - min(ccw_len, cw_len), cw_len - ccw_len
-            else:  # the way inputs only matter while the line is blocked (line_gap < 0)
-                way_top = way_turn = 0.0
-            raw = (ug[0] - u[0], ug[1] - u[1], ug[2] - u[2],
-                   u[0] - hx, -u[0] - hx, u[1] - hy, -u[1] - hy, abs(u[0]) - hx, abs(u[1]) - hy, u[2] - hz,
+        # the TCP u and goal ug in the governing box's frame, its half sizes grown by the
+        # clearance; line_gap: the straight TCP-goal line against the box, relative to the
+        # goal's own gap (up to 10 mm), < 0 when the line runs closer to the box than the goal
+        # does; only then the ways are measured: way_top = top route minus the shorter side
+        # route, way_turn = clockwise minus counter-clockwise (route_lengths; side routes past
+        # a corner the wrist cannot reach levelled are ruled out), else both 0
+        view = govern(p, pg)
+        if view[0] >= 0:
+            k_gov, gov_gap, u0, u1, u2, ug0, ug1, ug2, hx, hy, hz, line_gap, way_top, way_turn = view
+            raw = (ug0 - u0, ug1 - u1, ug2 - u2,
+                   u0 - hx, -u0 - hx, u1 - hy, -u1 - hy, abs(u0) - hx, abs(u1) - hy, u2 - hz,
                    gov_gap, line_gap, way_top, way_turn)
-            to_world = gov.world_from_box_direction
+            to_world = boxes[k_gov].world_from_box_direction
         else:
             raw = (pg[0] - p[0], pg[1] - p[1], pg[2] - p[2]) + (_FAR,) * 9 + (0.0, 0.0)
             to_world = None
@@ -604,67 +500,14 @@ def plan_avoidance(start_pose, goal_pose, obstacles: Sequence[Box], tool: Option
     return finish(False, f"step limit of {cfg.max_steps} reached before the goal")
 
 
-def _same_straight_motion(points, quats, i: int, j: int) -> bool:
-    """Whether waypoints i..j lie in order on the segment i -> j with one capsule axis direction.
-
-    Orientations that differ only by a roll about that common tool axis keep the capsule axis
-    fixed (the relative rotation is about the axis itself), so the straight motion i -> j sweeps
-    exactly the union of the certified steps between them and needs no certificate of its own.
-    """
-    z0 = tool_z(quats[i])
-    for k in range(i + 1, j + 1):
-        z = tool_z(quats[k])
-        if abs(z[0] - z0[0]) + abs(z[1] - z0[1]) + abs(z[2] - z0[2]) > 1e-12:
-            return False
-    a, b = points[i], points[j]
-    d = (b[0] - a[0], b[1] - a[1], b[2] - a[2])
-    dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
-    if dd == 0.0:
-        return False
-    last = 0.0
-    for k in range(i + 1, j):
-        p = points[k]
-        v = (p[0] - a[0], p[1] - a[1], p[2] - a[2])
-        t = (v[0] * d[0] + v[1] * d[1] + v[2] * d[2]) / dd
-        off = (v[0] - t * d[0], v[1] - t * d[1], v[2] - t * d[2])
-        if t < last or t > 1.0 or off[0] * off[0] + off[1] * off[1] + off[2] * off[2] > 1e-18 * max(dd, 1.0):
-            return False
-        last = t
-    return True
-
-
-def _decimate(points, quats, model: ClearanceModel, k: int) -> List[int]:
-    """Indices of the commands: every k-th waypoint where the long motion is certified (or is the
-    same straight motion as its steps), else every (k // 2)-th, ..., down to every waypoint."""
-    n = len(points)
-    idx = [0]
-    i = 0
-    while i < n - 1:
-        span = k
-        while True:
-            j = min(i + span, n - 1)
-            if j == i + 1 or _same_straight_motion(points, quats, i, j) or \
-                    model.motion_is_clear(points[i], quats[i], points[j], quats[j])[0]:
-                break
-            span = max(1, min(span, j - i) // 2)
-        idx.append(j)
-        i = j
-    return idx
-
-
 def _build_plan(points, quats, reached, reason, model, cfg, tool, boxes, start, goal, counts) -> AvoidancePlan:
-    idx = _decimate(points, quats, model, cfg.decimation) if len(points) > 1 else [0]
-    poses = _wpr_poses(points, quats)
-    # rows gathered as floats and converted once (row-wise numpy writes cost ~1 us each)
-    rot_rows = [_rotvec_deg(quats[i], quats[i + 1]) for i in range(len(points) - 1)]
-    inc_rows = [(b[0] - a[0], b[1] - a[1], b[2] - a[2], r[0], r[1])
-                for a, b, r in zip(points, points[1:], rot_rows)]
-    inc = np.array(inc_rows, dtype=float).reshape(len(points) - 1, 5)
-    rot = np.array(rot_rows, dtype=float).reshape(len(points) - 1, 3)
-    # exact minimum capsule-to-box distance over the waypoints
-    best = model.min_box_clearance(points, quats)
-    return AvoidancePlan(waypoints=poses, commands=poses[idx], command_indices=np.asarray(idx, dtype=int),
-                         increments=inc, reached=reached, reason=reason, min_clearance_mm=float(best),
+    # C++ (route.hpp planArrays): the decimated commands (every k-th waypoint where the long
+    # motion is certified or is the same straight motion as its steps, else every (k // 2)-th,
+    # ..., down to every waypoint), W, P, R of every waypoint, per-step increments and rotation
+    # vectors, and the exact minimum capsule-to-box distance over the waypoints
+    poses, commands, idx, inc, rot, best = _core.plan_arrays(model, points, quats, cfg.decimation)
+    return AvoidancePlan(waypoints=poses, commands=commands, command_indices=idx,
+                         increments=inc, reached=reached, reason=reason, min_clearance_mm=best,
                          tool=tool, obstacles=tuple(boxes), start_pose=start, goal_pose=goal,
                          clearance_mm=cfg.clearance_mm, rotations=rot, shortened_steps=counts["shortened"],
                          unturned_steps=counts["unturned"], fallback_steps=counts["fallback"])

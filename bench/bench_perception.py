@@ -26,7 +26,7 @@ def main(n_scenes: int = 20) -> None:
     rig = default_rig()
     renderer = Renderer(rig.cameras, RenderOptions(noise_sigma=2.0, jpeg_quality=70), seed=3)
     rng = np.random.default_rng(11)
-    config = PerceptionConfig(square_ratio_range=(14.0, 23.5), background_frames=1)
+    config = PerceptionConfig(background_frames=1)
     watch_ms, total_ms, steps, base_watch_ms, gftt_ms, ok = [], [], {}, [], [], 0
     for _ in range(n_scenes):
         scene = random_scene(rng, n_clutter=2)

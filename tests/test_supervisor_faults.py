@@ -170,11 +170,11 @@ def test_exception_in_the_loop_is_a_fault_not_a_crash(running, monkeypatch):
     original = detector.watch
     calls = {"n": 0}
 
-    def broken(frames, arm_masks=None):
+    def broken(frames, **kwargs):
         calls["n"] += 1
         if calls["n"] == 1:
             raise RuntimeError("injected watcher failure")
-        return original(frames, arm_masks=arm_masks)
+        return original(frames, **kwargs)
 
     monkeypatch.setattr(detector, "watch", broken)
     reaction = running.inject("exception in the loop", lambda: None)

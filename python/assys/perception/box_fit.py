@@ -12,12 +12,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from ..box import Box
 
 __all__ = ["BoxFitConfig", "BoxFit", "BoxFitError", "ImageRefinement", "select_top_face", "fit_box_from_top_corners",
-           "refine_box_in_images"]
+           "refine_box_in_images", "perturbed_camera", "calibration_corner_covariance"]
 
 
 class BoxFitError(ValueError):
@@ -156,6 +157,9 @@ class ImageRefinement:
     residual_px: float      # RMS image residual of the used corners
     n_observations: int     # detected corners used (each a 2D observation)
     corner_sigma_mm: float  # 1-sigma position uncertainty of a top corner, from the residuals
+    params: np.ndarray = None          # (cx, cy, height, yaw rad, size a, size b) at the optimum
+    observations: tuple = ()           # (view, top corner k, detected pixel (2,)) used
+    corner_cov_mm2: np.ndarray = None  # (12, 12) covariance of the 4 top corners from the residuals
 
 
 def _top_corners_from_params(p: np.ndarray) -> np.ndarray:
@@ -232,9 +236,79 @@ def refine_box_in_images(box: Box, cameras, corners_per_view, search_px: float =
     base = _top_corners_from_params(p).ravel()
     Jc = np.column_stack([(_top_corners_from_params(p + step * e).ravel() - base) / step[i] for i, e in enumerate(np.eye(6))])
     corner_cov = Jc @ cov @ Jc.T
-    corner_sigma = float(np.sqrt(np.trace(corner_cov) / 4.0))
+    corner_sigma = float(np.sqrt(max(np.trace(corner_cov[3 * k:3 * k + 3, 3 * k:3 * k + 3]) for k in range(4))))
     if p[4] <= 0 or p[5] <= 0 or p[2] <= 0:
         return None
     refined = Box(np.array([p[0], p[1], p[2] / 2.0]), np.array([p[4], p[5], p[2]]), float(np.degrees(p[3])),
                   uncertainty_mm=corner_sigma)
-    return ImageRefinement(refined, float(np.sqrt(r @ r / m)), len(obs), corner_sigma)
+    return ImageRefinement(refined, float(np.sqrt(r @ r / m)), len(obs), corner_sigma, p.copy(), tuple(obs),
+                           corner_cov)
+
+
+_PARAM_STEP = np.array([0.05, 0.05, 0.05, 1e-4, 0.05, 0.05])
+
+
+def perturbed_camera(camera, delta_center_mm=(0.0, 0.0, 0.0), delta_rotation_deg=(0.0, 0.0, 0.0)):
+    """``camera`` moved by ``delta_center_mm`` and turned by the world-frame rotation vector
+    ``delta_rotation_deg`` about its own centre (intrinsics unchanged)."""
+    from ..geometry import Camera
+
+    rvec = np.radians(np.asarray(delta_rotation_deg, float)).reshape(3, 1)
+    turn = cv2.Rodrigues(rvec)[0]
+    R = camera.R @ turn.T                       # world_from_cam' = turn @ world_from_cam
+    center = camera.center_world + np.asarray(delta_center_mm, float)
+    return Camera(camera.K, camera.dist, R, -R @ center, camera.image_size, camera.name)
+
+
+def calibration_corner_covariance(refinement: ImageRefinement, cameras, shift_mm: float, angle_deg: float) -> np.ndarray:
+    """Covariance (12, 12) of the refined box's 4 top corners caused by camera pose errors.
+
+    Each camera's pose is off by a shift of ``shift_mm`` and a turn of ``angle_deg`` (RMS
+    magnitudes, random directions, independent per camera): per axis of its centre (world x, y, z)
+    and of its rotation vector that is a standard deviation of ``shift_mm / sqrt(3)`` and
+    ``angle_deg / sqrt(3)``. The refined
+    parameters p minimise the image residual r(p, theta); to first order
+    dp/dtheta = -(J_p^T J_p)^-1 J_p^T dr/dtheta (implicit function theorem), with the residual's
+    derivative in the poses theta taken numerically (1e-2 mm, 1e-3 deg steps). The corners follow
+    by their Jacobian in p. This is the part of the error the image residual cannot reveal: a
+    consistently mis-posed rig still reprojects well.
+    """
+    p = np.asarray(refinement.params, float)
+    obs = list(refinement.observations)
+    views = sorted({o[0] for o in obs})
+
+    def residuals(params, cams):
+        tops = _top_corners_from_params(params)
+        proj = {v: cams[v].project(tops) for v in views}
+        return np.concatenate([proj[v][k] - uv for v, k, uv in obs])
+
+    cams = list(cameras)
+    r0 = residuals(p, cams)
+    Jp = np.column_stack([(residuals(p + _PARAM_STEP * e, cams) - r0) / _PARAM_STEP[i]
+                          for i, e in enumerate(np.eye(6))])
+    base = _top_corners_from_params(p).ravel()
+    Jc = np.column_stack([(_top_corners_from_params(p + _PARAM_STEP * e).ravel() - base) / _PARAM_STEP[i]
+                          for i, e in enumerate(np.eye(6))])
+    try:
+        solve = np.linalg.pinv(Jp.T @ Jp) @ Jp.T
+    except np.linalg.LinAlgError:
+        return np.full((12, 12), np.inf)
+    cov = np.zeros((12, 12))
+    t_step, r_step = 1e-2, 1e-3
+    for v in views:
+        for axis in range(6):
+            delta = np.zeros(3)
+            if axis < 3:
+                delta[axis] = t_step
+                moved = perturbed_camera(cams[v], delta_center_mm=delta)
+                step, sigma = t_step, shift_mm / np.sqrt(3.0)
+            else:
+                delta[axis - 3] = r_step
+                moved = perturbed_camera(cams[v], delta_rotation_deg=delta)
+                step, sigma = r_step, angle_deg / np.sqrt(3.0)
+            perturbed = list(cams)
+            perturbed[v] = moved
+            dr = (residuals(p, perturbed) - r0) / step
+            dcorners = Jc @ (-solve @ dr)
+            cov += sigma ** 2 * np.outer(dcorners, dcorners)
+    return cov

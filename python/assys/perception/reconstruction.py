@@ -1,19 +1,30 @@
-"""The obstacle in 3D from one synchronised set of frames (chapter section 3.3.2, steps 1-6).
+"""The obstacles in 3D from one synchronised set of frames (chapter section 3.3.2, steps 1-6).
 
-1. CSS corners (:mod:`assys.corners`) in a window around the top face found by the watcher
-   (the chapter's 640x480 -> ~320x240 restriction; here the window is as tight as the face).
-2. Trinocular matching of the corners (:mod:`assys.matching`).
-3-4. Undistortion and N-view triangulation (:func:`assys.triangulate`).
-5. False matches dropped: behind a camera, reprojection error above the tolerance, outside the
-   guarded workspace volume, or on the robot arm (when its link capsules are given).
-6. The top face fitted as a rectangle (:mod:`assys.perception.box_fit`) -> :class:`assys.Box`.
-7. Beyond the chapter: the box is then adjusted to every detected corner near its predicted
-   top corners in all views (a model fit in the images, which also uses corners seen in only
-   two views); its residual gives the uncertainty, and a large residual refuses the box.
+What the planner must keep clear of comes from the occupancy (:mod:`.watching`): every cluster
+that counts as an obstacle is handed on, as a **precise box** when the corner pipeline gives one
+that explains the images, otherwise as the cluster's **conservative box** (it contains every
+occupied voxel), with the reason. Per cluster:
 
-:class:`ObstacleDetector` owns a :class:`~assys.perception.watching.Watcher` and a matcher for
-its rig; :meth:`ObstacleDetector.reconstruct` returns a :class:`Reconstruction` that either
-carries a box or says why there is none. It never returns a box it is not sure of.
+1. Corner search window per view: the cluster's conservative box projected, plus a margin.
+   CSS corners (:mod:`assys.corners`) are searched on the grey frame **and** on a colour-contrast
+   image, |frame - gain * background| (the colour distance the change detector sees, the gain
+   measured on the window's background pixels): a brown top on a grey floor has little grey
+   contrast but plenty of colour contrast. Only corners near the cluster's silhouette are kept.
+2. Trinocular matching (:mod:`assys.matching`), N-view triangulation (:func:`assys.triangulate`).
+3. False matches dropped: behind a camera, reprojection error, outside the workspace, outside the
+   cluster's box (grown by ``cluster_margin_mm``), on the robot arm.
+4. Top-face rectangles (:mod:`assys.perception.box_fit`) from 4 or 3 corners of the highest level,
+   tried in order of residual; each is refined in the images (all views, two-view corners too).
+5. A rectangle is **accepted** only if (a) its refinement residual is small, (b) it lies inside
+   its cluster's occupied volume (every voxel centre one voxel inside the box is OCCUPIED or
+   ROBOT), and (c) its projection, grown by ``cover_tolerance_px``, covers the obstacle's
+   non-shadow FOREGROUND silhouette in every view (at most ``max_uncovered_px`` pixels left after
+   a 3x3 erosion). A tape strip, a label or a sub-rectangle of the top fails (c); a rectangle at
+   the wrong height or over empty floor fails (b) or (c).
+6. ``Box.uncertainty_mm`` = the largest top corner's RMS 3D error from the image residual
+   **and** the calibration's pose uncertainty (:func:`~.box_fit.calibration_corner_covariance`).
+
+:class:`ObstacleDetector` owns a :class:`~.watching.Watcher` and a matcher for its rig.
 """
 
 from __future__ import annotations
@@ -29,11 +40,43 @@ from ..box import Box
 from ..corners import detect_corners, obstacle_params
 from ..geometry import CameraRig, triangulate
 from ..matching import ViewMatcher
-from .box_fit import BoxFit, BoxFitError, ImageRefinement, fit_box_from_top_corners, refine_box_in_images, select_top_face
+from .box_fit import (BoxFit, BoxFitError, ImageRefinement, calibration_corner_covariance, fit_box_from_top_corners,
+                      refine_box_in_images)
 from .config import PerceptionConfig
-from .watching import Watcher, WatchResult
+from .watching import FOREGROUND, OCCUPIED, ROBOT, ClusterReport, Watcher, WatchResult
 
-__all__ = ["ObstacleDetector", "Reconstruction"]
+__all__ = ["ObstacleAttempt", "ObstacleDetector", "Reconstruction"]
+
+
+@dataclass
+class ObstacleAttempt:
+    """What the corner pipeline made of one cluster.
+
+    Attributes
+    ----------
+    cluster : ClusterReport
+    box : Box, the obstacle handed on (the precise box if accepted, else the cluster's box)
+    precise : bool
+    reason : str, why the precise box was refused ("" when accepted)
+    fit, refinement : the accepted (or last tried) rectangle and its image refinement
+    corners_per_view, rois, triplets, points_world, rejected : as in :class:`Reconstruction`
+    uncovered_px : per view the silhouette pixels the accepted box left uncovered
+    silhouettes : per view the uint8 H x W silhouette the boxes were checked against
+    """
+
+    cluster: ClusterReport
+    box: Box
+    precise: bool
+    reason: str = ""
+    fit: BoxFit | None = None
+    refinement: ImageRefinement | None = None
+    corners_per_view: list = field(default_factory=list)
+    rois: list = field(default_factory=list)
+    triplets: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), int))
+    points_world: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    rejected: dict = field(default_factory=dict)
+    uncovered_px: list = field(default_factory=list)
+    silhouettes: list = field(default_factory=list)
 
 
 @dataclass
@@ -42,25 +85,22 @@ class Reconstruction:
 
     Attributes
     ----------
+    obstacles : list of Box
+        What the planner must keep clear of: one box per cluster that counts as an obstacle,
+        largest first; the precise box where it was accepted, else the conservative cluster box.
+    precise : list of bool, beside ``obstacles``
+    reasons : list of str, beside ``obstacles`` ("" for a precise box, else why not)
+    attempts : list of ObstacleAttempt, beside ``obstacles``
     ok : bool
-        True only with a box that passed every check.
+        True only if there are obstacles and every one has a precise box that passed every check.
     reason : str
-        Empty when ok; otherwise why not (nothing found, ambiguous, too few corners, ...).
+        Empty when ok; otherwise why not (nothing found, or the refusals).
     box : Box or None
-    fit : BoxFit or None
-        The corners used for the box and the rectangle residual (before image refinement).
-    refinement : ImageRefinement or None
-        The image-space adjustment of the box (None if too few corners were near the box).
-    corners_per_view : list of (N_v, 2) arrays
-        CSS corners found in each view (distorted pixels).
-    rois : list of (x, y, w, h)
-        Search window per view.
-    triplets : (M, n_views) int
-        Matched corner indices of the accepted 3D points (-1 = not in that view).
-    points_world : (M, 3)
-        Accepted triangulated points, mm.
-    rejected : dict
-        How many matches each gate rejected.
+        The precise box of the largest obstacle when it was accepted (None otherwise).
+    fit, refinement, corners_per_view, rois, triplets, points_world, rejected
+        Of the largest obstacle's attempt (the pictures show them): corners in distorted pixels,
+        search windows (x, y, w, h), matched corner indices (-1 = not in that view) and their
+        accepted triangulated points (mm), matches each gate rejected.
     timings_ms : dict
         ``corners``, ``matching``, ``triangulation``, ``fit``, ``total``.
     """
@@ -68,6 +108,10 @@ class Reconstruction:
     ok: bool
     reason: str = ""
     box: Box | None = None
+    obstacles: list = field(default_factory=list)
+    precise: list = field(default_factory=list)
+    reasons: list = field(default_factory=list)
+    attempts: list = field(default_factory=list)
     fit: BoxFit | None = None
     refinement: ImageRefinement | None = None
     corners_per_view: list = field(default_factory=list)
@@ -84,8 +128,19 @@ def _point_segment_distance(points: np.ndarray, p0: np.ndarray, p1: np.ndarray) 
     return np.linalg.norm(points - (p0 + t[:, None] * d), axis=1)
 
 
+def _matched_top(box: Box, reference: Box) -> np.ndarray:
+    """``box``'s top corners (4, 3) in the order of ``reference``'s (nearest corner each)."""
+    tops = box.top_corners()
+    d = np.linalg.norm(reference.top_corners()[:, None] - tops[None], axis=2)
+    return tops[np.argmin(d, axis=1)]
+
+
+class _Refused(Exception):
+    """A candidate rectangle does not explain the images (message: why)."""
+
+
 class ObstacleDetector:
-    """Watches a rig's frames and reconstructs the obstacle once it is still.
+    """Watches a rig's frames and reconstructs the obstacles once they are still.
 
     Parameters
     ----------
@@ -98,7 +153,7 @@ class ObstacleDetector:
         if len(self.rig) < 3:
             raise ValueError(f"obstacle reconstruction needs at least 3 cameras, got {len(self.rig)}")
         self.config = config
-        self.watcher = Watcher(len(self.rig), config)
+        self.watcher = Watcher(self.rig.cameras, config)
         self.matcher = ViewMatcher(self.rig.cameras, tol_px=config.match_tol_px)
         self.css_params = obstacle_params(subpixel=config.subpixel)
         self.last_watch: WatchResult | None = None
@@ -113,34 +168,23 @@ class ObstacleDetector:
             if frame.shape[:2] != cam.image_size[::-1]:
                 raise ValueError(f"{cam.name}: frame is {frame.shape[1]}x{frame.shape[0]}, calibration is "
                                  f"{cam.image_size[0]}x{cam.image_size[1]}")
-        return frames
+        return [f if f.ndim == 3 else cv2.cvtColor(f, cv2.COLOR_GRAY2BGR) for f in frames]
 
-    def watch(self, frames, arm_masks=None) -> WatchResult:
-        """Presence, top face and motion for one synchronised set (see :class:`Watcher`)."""
-        self.last_watch = self.watcher.watch(self._check_frames(frames), arm_masks)
+    def watch(self, frames, arm_segments=(), unknown_masks=None) -> WatchResult:
+        """Labels, occupancy, presence and motion for one synchronised set (see :class:`Watcher`).
+
+        ``arm_segments``: the robot's link capsules (p0_mm, p1_mm, radius_mm) at this instant;
+        ``unknown_masks``: optional extra per-view masks of unobservable pixels.
+        """
+        self.last_watch = self.watcher.watch(self._check_frames(frames), arm_segments, unknown_masks)
         return self.last_watch
 
-    def _roi(self, view: int, shape) -> tuple:
-        h, w = shape[:2]
-        m = self.config.roi_margin_px
-        watch = self.last_watch
-        poly = None
-        if watch is not None and watch.ready:
-            # The whole object's region: the square face alone may be a side face, and an arm
-            # or occluder may cut the top face; the region holds all its corners.
-            vw = watch.views[view]
-            parts = [p for p in (vw.top_face, vw.object_blob) if p is not None]
-            if parts:
-                poly = np.vstack(parts)
-        if poly is None:
-            return (0, 0, w, h)
-        x0, y0 = np.floor(poly.min(axis=0)).astype(int) - m
-        x1, y1 = np.ceil(poly.max(axis=0)).astype(int) + m
-        x0, y0, x1, y1 = max(0, x0), max(0, y0), min(w, x1), min(h, y1)
-        return (int(x0), int(y0), int(x1 - x0), int(y1 - y0))
-
+    # ------------------------------------------------------------------ the obstacles
     def reconstruct(self, frames, arm_segments=()) -> Reconstruction:
-        """Reconstruct the obstacle from one synchronised set of frames.
+        """Reconstruct every obstacle from one synchronised set of frames.
+
+        Call :meth:`watch` on the same frames first: its occupancy says where the obstacles are
+        and its labels give their silhouettes.
 
         Parameters
         ----------
@@ -150,110 +194,178 @@ class ObstacleDetector:
         """
         t_start = time.perf_counter()
         frames = self._check_frames(frames)
-        cfg = self.config
         result = Reconstruction(ok=False)
         watch = self.last_watch
-        seen_in = [] if watch is None or not watch.ready else [v for v, vw in enumerate(watch.views) if vw.present]
-        if len(seen_in) < 2:
-            result.reason = ("nothing found: the watcher sees no object in two or more views "
-                             "(call watch() on these frames first)")
+        if watch is None or not watch.ready or watch.occupancy is None:
+            result.reason = "nothing found: the background model is not ready (call watch() on these frames first)"
             return self._finish(result, t_start)
-        t0 = time.perf_counter()
-        for v, frame in enumerate(frames):
-            roi = self._roi(v, frame.shape)
-            result.rois.append(roi)
-            result.corners_per_view.append(self._on_object(v, detect_corners(frame, roi=roi, params=self.css_params)))
-        result.timings_ms["corners"] = (time.perf_counter() - t0) * 1e3
-
-        t0 = time.perf_counter()
-        counts = [len(c) for c in result.corners_per_view]
-        if min(counts) == 0:
-            result.reason = f"nothing found: no corners in view(s) {[self.rig.names[v] for v, n in enumerate(counts) if n == 0]}"
+        clusters = watch.occupancy.obstacles
+        if not clusters:
+            result.reason = "nothing found: no cluster of occupied voxels counts as an obstacle"
             return self._finish(result, t_start)
-        index = self.matcher.match(result.corners_per_view)
-        result.timings_ms["matching"] = (time.perf_counter() - t0) * 1e3
-
-        t0 = time.perf_counter()
-        triplets, points = self._gated_points(index, result, arm_segments, count_rejections=True)
-        result.triplets, result.points_world = triplets, points
-        result.timings_ms["triangulation"] = (time.perf_counter() - t0) * 1e3
-
-        t0 = time.perf_counter()
-        try:
-            result.fit = self._fit_top(result, arm_segments)
-        except BoxFitError as exc:
-            result.reason = str(exc)
-            if len(index) < 3:
-                result.reason = f"too few corners: {len(index)} matched in three views (corners per view {counts}); {exc}"
-            result.timings_ms["fit"] = (time.perf_counter() - t0) * 1e3
-            return self._finish(result, t_start)
-        result.refinement = refine_box_in_images(result.fit.box, self.rig.cameras, result.corners_per_view,
-                                                 cfg.refine_search_px)
-        result.timings_ms["fit"] = (time.perf_counter() - t0) * 1e3
-        if result.refinement is None:
-            result.box = result.fit.box
-        elif result.refinement.residual_px > cfg.max_refine_residual_px:
-            result.reason = (f"inconsistent: the box reprojects {result.refinement.residual_px:.2f} px RMS from "
-                             f"its corners (limit {cfg.max_refine_residual_px})")
-            return self._finish(result, t_start)
-        else:
-            result.box = result.refinement.box
-        outside = self._outside_silhouette(result.box)
-        if outside:
-            result.reason = f"inconsistent: the fitted box's top lies outside the object seen by {', '.join(outside)}"
-            result.box = None
-            return self._finish(result, t_start)
-        result.ok = True
+        greys = [cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for f in frames]
+        for cluster in clusters:
+            attempt = self._reconstruct_cluster(frames, greys, watch, cluster, arm_segments, result.timings_ms)
+            result.attempts.append(attempt)
+            result.obstacles.append(attempt.box)
+            result.precise.append(attempt.precise)
+            result.reasons.append(attempt.reason)
+        first = result.attempts[0]
+        result.fit, result.refinement = first.fit, first.refinement
+        result.corners_per_view, result.rois = first.corners_per_view, first.rois
+        result.triplets, result.points_world, result.rejected = first.triplets, first.points_world, first.rejected
+        result.box = first.box if first.precise else None
+        result.ok = all(result.precise)
+        refused = [f"obstacle {i + 1}: {r}" for i, r in enumerate(result.reasons) if r]
+        result.reason = "; ".join(refused)
         return self._finish(result, t_start)
 
-    def _on_object(self, view: int, corners: np.ndarray) -> np.ndarray:
-        """Only corners on or near the watched object's region: floor texture and static
-        things around it (which are part of the background) cannot be the obstacle's."""
-        vw = self.last_watch.views[view]
-        if vw.object_blob is None or not len(corners):
+    def _conservative(self, cluster: ClusterReport) -> Box:
+        """The cluster's box, its uncertainty the calibration's error at that distance."""
+        cfg = self.config
+        distance = max(float(np.linalg.norm(cam.center_world - cluster.box.center_mm)) for cam in self.rig.cameras)
+        sigma = float(np.hypot(cfg.calib_shift_mm, np.radians(cfg.calib_angle_deg) * distance))
+        b = cluster.box
+        return Box(b.center_mm, b.size_mm, b.yaw_deg, uncertainty_mm=sigma)
+
+    def _reconstruct_cluster(self, frames, greys, watch: WatchResult, cluster: ClusterReport, arm_segments,
+                             timings: dict) -> ObstacleAttempt:
+        cfg = self.config
+        attempt = ObstacleAttempt(cluster, self._conservative(cluster), precise=False)
+        t0 = time.perf_counter()
+        silhouettes = []
+        for v, (cam, frame, grey) in enumerate(zip(self.rig.cameras, frames, greys)):
+            roi, hull = self._cluster_window(cam, cluster.box, frame.shape)
+            attempt.rois.append(roi)
+            labels = watch.views[v].labels
+            sil = np.zeros(frame.shape[:2], np.uint8)
+            contrast = None
+            if roi[2] >= 8 and roi[3] >= 8 and labels is not None:
+                x, y, w, h = roi
+                region = np.zeros((h, w), np.uint8)
+                cv2.fillConvexPoly(region, np.round(hull - [x, y]).astype(np.int32), 1)
+                fg = ((labels[y:y + h, x:x + w] == FOREGROUND) & (region > 0)).astype(np.uint8)
+                distance = self._colour_distance(v, frame, labels, roi)
+                if distance is not None:
+                    contrast = np.zeros_like(grey)
+                    contrast[y:y + h, x:x + w] = np.clip(distance * cfg.contrast_gain, 0, 255).astype(np.uint8)
+                # The change detector's structure test grows a silhouette by up to its window
+                # (floor pixels next to the object are FOREGROUND). Next to pixels whose colour
+                # clearly differs, that rim is floor and is left out; FOREGROUND found by structure
+                # alone (an object of the floor's own colour) is kept whole, rim included, so a
+                # box must cover all of it: such an outline is not precise enough to vouch for one.
+                if distance is not None:
+                    colour = (fg > 0) & (distance > cfg.colour_sure)
+                    r = int(np.ceil(cfg.structure_rim_px))
+                    near = cv2.dilate(colour.astype(np.uint8), cv2.getStructuringElement(
+                        cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))) > 0
+                    fg = (colour | ((fg > 0) & ~near)).astype(np.uint8)
+                sil[y:y + h, x:x + w] = fg
+            silhouettes.append(sil)
+            attempt.silhouettes.append(sil)
+            attempt.corners_per_view.append(self._corners(frame, grey, contrast, roi, sil))
+        timings["corners"] = timings.get("corners", 0.0) + (time.perf_counter() - t0) * 1e3
+
+        counts = [len(c) for c in attempt.corners_per_view]
+        if min(counts) == 0:
+            attempt.reason = (f"no corners on the obstacle in view(s) "
+                              f"{[self.rig.names[v] for v, n in enumerate(counts) if n == 0]}: conservative box")
+            return attempt
+        t0 = time.perf_counter()
+        index = self.matcher.match(attempt.corners_per_view)
+        timings["matching"] = timings.get("matching", 0.0) + (time.perf_counter() - t0) * 1e3
+        t0 = time.perf_counter()
+        attempt.triplets, attempt.points_world = self._gated_points(index, attempt, cluster, arm_segments)
+        timings["triangulation"] = timings.get("triangulation", 0.0) + (time.perf_counter() - t0) * 1e3
+
+        t0 = time.perf_counter()
+        refusals = []
+        try:
+            for fit in self._candidate_fits(attempt):
+                if len(refusals) >= cfg.max_candidates:
+                    break
+                attempt.fit = fit
+                try:
+                    box, refinement, uncovered = self._validate(fit, attempt, watch, silhouettes)
+                except _Refused as exc:
+                    refusals.append(str(exc))
+                    continue
+                attempt.box, attempt.refinement, attempt.uncovered_px = box, refinement, uncovered
+                attempt.precise, attempt.reason = True, ""
+                break
+        except BoxFitError as exc:
+            attempt.reason = f"{exc}: conservative box"
+            timings["fit"] = timings.get("fit", 0.0) + (time.perf_counter() - t0) * 1e3
+            return attempt
+        if not attempt.precise:
+            counts_by_reason = {}
+            for r in refusals:
+                counts_by_reason[r.split(":")[0]] = counts_by_reason.get(r.split(":")[0], 0) + 1
+            summary = ", ".join(f"{n} x {k}" for k, n in counts_by_reason.items())
+            attempt.reason = (f"no rectangle explains the images ({len(refusals)} tried: {summary}; first: "
+                              f"{refusals[0] if refusals else 'none'}): conservative box")
+        timings["fit"] = timings.get("fit", 0.0) + (time.perf_counter() - t0) * 1e3
+        return attempt
+
+    def _cluster_window(self, cam, box: Box, shape):
+        """(x, y, w, h) search window and the projected hull (K, 2) of a box in one view."""
+        h_img, w_img = shape[:2]
+        px = cam.project(box.corners())
+        if not np.all(np.isfinite(px)):
+            return (0, 0, 0, 0), np.zeros((0, 2))
+        hull = cv2.convexHull(px.astype(np.float32)).reshape(-1, 2).astype(float)
+        m = self.config.roi_margin_px
+        x0, y0 = np.floor(hull.min(axis=0)).astype(int) - m
+        x1, y1 = np.ceil(hull.max(axis=0)).astype(int) + m + 1
+        x0, y0, x1, y1 = max(0, x0), max(0, y0), min(w_img, x1), min(h_img, y1)
+        if x1 <= x0 or y1 <= y0:
+            return (0, 0, 0, 0), hull
+        return (int(x0), int(y0), int(x1 - x0), int(y1 - y0)), hull
+
+    def _colour_distance(self, v: int, frame, labels, roi) -> np.ndarray | None:
+        """|frame - gain * background| (float32 h x w, grey levels) in a window; the per-channel
+        gain is the median ratio over the window's BACKGROUND pixels (exposure, white balance)."""
+        background = self.watcher.background_bgr(v)
+        if background is None:
+            return None
+        x, y, w, h = roi
+        window = frame[y:y + h, x:x + w].astype(np.float32)
+        bg = background[y:y + h, x:x + w]
+        free = labels[y:y + h:2, x:x + w:2] == 0
+        gain = np.ones(3, np.float32)
+        if np.count_nonzero(free) > 50:
+            gain = np.median(window[::2, ::2][free] / np.maximum(bg[::2, ::2][free], 1.0), axis=0).astype(np.float32)
+        diff = window - bg * gain
+        return cv2.sqrt(cv2.transform(diff * diff, np.ones((1, 3), np.float32)))
+
+    def _corners(self, frame, grey, contrast, roi, silhouette) -> np.ndarray:
+        """CSS corners on the grey frame and on the colour-contrast image, near the silhouette."""
+        x, y, w, h = roi
+        if w < 8 or h < 8:
+            return np.zeros((0, 2))
+        found = [detect_corners(grey, roi=roi, params=self.css_params)]
+        if contrast is not None:
+            extra = detect_corners(contrast, roi=roi, params=self.css_params)
+            if len(extra) and len(found[0]):
+                d = np.linalg.norm(extra[:, None] - found[0][None], axis=2).min(axis=1)
+                extra = extra[d > 1.5]
+            found.append(extra)
+        corners = np.vstack([c.reshape(-1, 2) for c in found])
+        if not len(corners):
             return corners
-        blob = vw.object_blob.astype(np.float32).reshape(-1, 1, 2)
-        near = [cv2.pointPolygonTest(blob, (float(x), float(y)), True) >= -self.config.corner_blob_margin_px
-                for x, y in corners]
-        return corners[np.array(near, bool)]
+        margin = int(np.ceil(self.config.corner_blob_margin_px))
+        near = cv2.dilate(silhouette[y:y + h, x:x + w], np.ones((2 * margin + 1, 2 * margin + 1), np.uint8))
+        ix = np.clip(np.round(corners[:, 0]).astype(int) - x, 0, w - 1)
+        iy = np.clip(np.round(corners[:, 1]).astype(int) - y, 0, h - 1)
+        return corners[near[iy, ix] > 0]
 
-    def _outside_silhouette(self, box: Box) -> list:
-        """Names of the views where the box's top does not sit on the watched object region.
-
-        An independent check: the box comes from corners and epipolar geometry, the region from
-        background subtraction. A box assembled from chance matches (floor texture) fails it.
-        In at least two views the whole top face must lie on the region. In others up to two
-        corners may fall outside it (something static in front, like a pole, hides them and is
-        part of the background) as long as part of the face is on the region.
-        """
-        margin = float(self.config.roi_margin_px) / 2.0
-        bad, consistent = [], 0
-        for v, (cam, vw) in enumerate(zip(self.rig.cameras, self.last_watch.views)):
-            if vw.object_blob is None:
-                continue
-            blob = vw.object_blob.astype(np.float32).reshape(-1, 1, 2)
-            top = cam.project(box.top_corners())
-            if not np.all(np.isfinite(top)):
-                bad.append(self.rig.names[v])
-                continue
-            outside = sum(cv2.pointPolygonTest(blob, (float(p[0]), float(p[1])), True) < -margin for p in top)
-            inter, _ = cv2.intersectConvexConvex(top.astype(np.float32), cv2.convexHull(blob))
-            covered = inter / max(cv2.contourArea(top.astype(np.float32)), 1e-9)
-            if outside == 0 and covered >= 0.6:
-                consistent += 1
-            elif outside > 2 or covered < 0.3:
-                bad.append(self.rig.names[v])
-        if not bad and consistent < 2:
-            bad = [n for n in self.rig.names]
-        return bad
-
-    def _gated_points(self, index: np.ndarray, result: Reconstruction, arm_segments, count_rejections=False):
+    def _gated_points(self, index: np.ndarray, attempt: ObstacleAttempt, cluster: ClusterReport, arm_segments):
         """Triangulate matched corners and drop false matches (chapter step 5)."""
         cfg = self.config
         if len(index) == 0:
             return index, np.zeros((0, 3))
         pixels = []
-        for v, corners in enumerate(result.corners_per_view):
+        for v, corners in enumerate(attempt.corners_per_view):
             px = np.full((len(index), 2), np.nan)
             seen = index[:, v] >= 0
             px[seen] = corners[index[seen, v]]
@@ -268,51 +380,78 @@ class ObstacleDetector:
         inside = np.all((points >= cfg.workspace_min_mm) & (points <= cfg.workspace_max_mm), axis=1)
         gates["outside_workspace"] = keep & ~inside
         keep &= inside
+        in_cluster = cluster.box.contains(points, margin_mm=cfg.cluster_margin_mm)
+        gates["outside_cluster"] = keep & ~in_cluster
+        keep &= in_cluster
         on_arm = np.zeros(len(points), bool)
         for p0, p1, radius in arm_segments:
             on_arm |= _point_segment_distance(points, np.asarray(p0, float), np.asarray(p1, float)) < radius + cfg.arm_margin_mm
         gates["on_arm"] = keep & on_arm
         keep &= ~on_arm
-        if count_rejections:
-            result.rejected.update({k: int(v.sum()) for k, v in gates.items()})
+        attempt.rejected = {k: int(v.sum()) for k, v in gates.items()}
         return index[keep], points[keep]
 
-    def _fit_top(self, result: Reconstruction, arm_segments) -> BoxFit:
-        """Rectangle from the three-view points; completed by two-view points on the top plane
-        when a corner is hidden in one view (the arm, an occluder) or was missed there."""
+    # ------------------------------------------------------------------ rectangles
+    def _candidate_fits(self, attempt: ObstacleAttempt):
+        """Candidate top-face rectangles (a generator of BoxFit), in the order they are tried.
+
+        Levels = heights where triangulated points cluster (highest first, at most three). At
+        each level the candidates are its triangulated points plus the corners seen in two views
+        on that plane (:meth:`_plane_corners`). The top face is the *outermost* rectangle of its
+        level: tape ends and label corners lie inside it or on its edges, so rectangles from the
+        level's convex-hull vertices come first (4-corner fits by residual, then 3-corner fits),
+        then the other combinations. Raises BoxFitError when no level gives any rectangle.
+        """
         cfg = self.config.box_fit
-        points = result.points_world
-        try:
-            top = select_top_face(points, cfg)
-            if len(top) >= 4:
-                return self._best_rectangle(top)
-        except BoxFitError:
-            top = None
-        # Anchor the top plane on three-view points: the highest pair at a common height.
-        high = np.sort(points[points[:, 2] >= cfg.min_height_mm][:, 2])[::-1]
-        anchor = next((z for z, z_next in zip(high, high[1:]) if z - z_next <= cfg.plane_tolerance_mm), None)
-        if anchor is None and len(high):
-            anchor = high[0]  # a single three-view corner; the rectangle and image checks decide
-        if anchor is None:
-            raise BoxFitError("no three corners at a common height: the top face was not reconstructed")
-        level = np.abs(points[:, 2] - anchor) <= cfg.plane_tolerance_mm
-        candidates = list(points[level])
-        for p in self._plane_corners(result.corners_per_view, float(np.mean(points[level][:, 2]))):
-            if all(np.linalg.norm(p - q) > cfg.duplicate_mm for q in candidates):
-                candidates.append(p)
-        if len(candidates) > 8:
-            raise BoxFitError(f"ambiguous: {len(candidates)} candidate corners on the top plane")
-        if len(candidates) < 3:
-            raise BoxFitError(f"too few top-face corners: {len(candidates)} found in two or more views")
-        return self._best_rectangle(np.array(candidates))
+        points = attempt.points_world
+        high = points[points[:, 2] >= cfg.min_height_mm] if len(points) else np.zeros((0, 3))
+        if not len(high):
+            raise BoxFitError(f"too few top-face corners: none of {len(points)} matched corners lies "
+                              f"{cfg.min_height_mm:.0f} mm above the floor")
+        levels = []
+        for z in np.sort(high[:, 2])[::-1]:
+            if all(abs(z - q) > cfg.plane_tolerance_mm for q in levels):
+                levels.append(float(z))
+        errors = []
+        produced = False
+        for z in levels[:3]:
+            level = high[np.abs(high[:, 2] - z) <= cfg.plane_tolerance_mm]
+            height = float(np.mean(level[:, 2]))
+            candidates = []
+            for p in list(level) + self._plane_corners(attempt.corners_per_view, height):
+                if all(np.linalg.norm(p - q) > cfg.duplicate_mm for q in candidates):
+                    candidates.append(p)
+            if len(candidates) < 3:
+                errors.append(f"{len(candidates)} corners at height {height:.0f} mm")
+                continue
+            candidates = np.array(candidates)
+            hull = cv2.convexHull(candidates[:, :2].astype(np.float32), returnPoints=False).ravel()
+            order = list(hull) + [i for i in range(len(candidates)) if i not in set(hull)]
+            groups = [order[:min(len(hull), 8)], order[:10]]
+            seen = set()
+            for group in groups:
+                for size in (4, 3):
+                    batch = []
+                    for combo in itertools.combinations(sorted(group), size):
+                        if combo in seen:
+                            continue
+                        seen.add(combo)
+                        try:
+                            batch.append(fit_box_from_top_corners(candidates[list(combo)], cfg))
+                        except BoxFitError as exc:
+                            errors.append(str(exc))
+                    for fit in sorted(batch, key=lambda f: f.residual_mm):
+                        produced = True
+                        yield fit
+        if not produced:
+            raise BoxFitError(f"no rectangle fits the top-face corners ({errors[0] if errors else 'no level'})")
 
     def _plane_corners(self, corners_per_view, height_mm: float) -> list:
         """Corners seen in two or more views, found on the known top plane z = height_mm.
 
         Each detected corner's viewing ray meets the plane in one point, so on this plane two
         views need no epipolar search: a corner seen in two views gives two coincident plane
-        points (within ``refine_search_px`` worth of mm), anything else (floor texture, bottom
-        or side corners at other heights) lands apart.
+        points (within ``refine_search_px`` worth of mm), anything else lands apart.
         """
         per_view = []
         for cam, corners in zip(self.rig.cameras, corners_per_view):
@@ -344,24 +483,83 @@ class ObstacleDetector:
                         found.append(q)
         return found
 
-    def _best_rectangle(self, top: np.ndarray) -> BoxFit:
-        """The best rectangle among the top-face candidates: all 4 if they fit, else subsets."""
-        errors = []
-        for size in (4, 3):
-            fits = []
-            for combo in itertools.combinations(range(len(top)), size):
-                try:
-                    fits.append(fit_box_from_top_corners(top[list(combo)], self.config.box_fit))
-                except BoxFitError as exc:
-                    errors.append(str(exc))
-            if fits:
-                fits.sort(key=lambda f: f.residual_mm)
-                # Two different good rectangles from one set of candidates: ambiguous, refuse.
-                if len(fits) > 1 and size == 4 and fits[1].residual_mm < 1.2 * fits[0].residual_mm + 0.5:
-                    if np.linalg.norm(fits[1].box.center_mm - fits[0].box.center_mm) > 10.0:
-                        raise BoxFitError("ambiguous: two different rectangles fit the top-face corners")
-                return fits[0]
-        raise BoxFitError(errors[0] if errors else "no rectangle fits the top-face corners")
+    # ------------------------------------------------------------------ does it explain the images?
+    def _validate(self, fit: BoxFit, attempt: ObstacleAttempt, watch: WatchResult, silhouettes):
+        """(box with uncertainty, refinement, uncovered px per view) or raise _Refused."""
+        cfg = self.config
+        refinement = refine_box_in_images(fit.box, self.rig.cameras, attempt.corners_per_view, cfg.refine_search_px)
+        if refinement is None:
+            raise _Refused(f"too few corners: fewer than 5 image observations near the rectangle's corners")
+        if refinement.residual_px > cfg.max_refine_residual_px:
+            raise _Refused(f"inconsistent: reprojects {refinement.residual_px:.2f} px RMS from its corners "
+                           f"(limit {cfg.max_refine_residual_px})")
+        box = refinement.box
+        shift = float(np.max(np.linalg.norm(_matched_top(box, fit.box) - fit.box.top_corners(), axis=1)))
+        if shift > cfg.max_refine_shift_mm:
+            raise _Refused(f"inconsistent: the image refinement moved a corner {shift:.0f} mm from the "
+                           f"triangulated rectangle (limit {cfg.max_refine_shift_mm:.0f})")
+        empty = self._outside_occupied(box, watch.occupancy)
+        if empty:
+            raise _Refused(f"outside the occupied volume: {empty} voxels inside the box are free")
+        uncovered = self._uncovered(box, watch, silhouettes)
+        bad = [f"{self.rig.names[v]} {n} px" for v, n in enumerate(uncovered) if n > cfg.max_uncovered_px]
+        if bad:
+            raise _Refused(f"does not cover the silhouette: {', '.join(bad)} of foreground left outside")
+        calib = calibration_corner_covariance(refinement, self.rig.cameras, cfg.calib_shift_mm, cfg.calib_angle_deg)
+        total = calib + (refinement.corner_cov_mm2 if refinement.corner_cov_mm2 is not None else 0.0)
+        sigma = float(np.sqrt(max(np.trace(total[3 * k:3 * k + 3, 3 * k:3 * k + 3]) for k in range(4))))
+        if not np.isfinite(sigma):
+            raise _Refused("uncertainty: the calibration propagation is degenerate")
+        return Box(box.center_mm, box.size_mm, box.yaw_deg, uncertainty_mm=sigma), refinement, uncovered
+
+    @staticmethod
+    def _outside_occupied(box: Box, occupancy) -> int:
+        """Voxels whose centre lies one voxel inside ``box`` but that are FREE (or BLIND)."""
+        voxel, origin, grid = occupancy.voxel_mm, occupancy.origin_mm, occupancy.grid
+        corners = box.corners()
+        lo = np.maximum(np.floor((corners.min(axis=0) - origin) / voxel).astype(int), 0)
+        hi = np.minimum(np.ceil((corners.max(axis=0) - origin) / voxel).astype(int), grid.shape)
+        if np.any(hi <= lo):
+            return 0
+        axes = [np.arange(lo[i], hi[i]) for i in range(3)]
+        idx = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        centres = origin + (idx + 0.5) * voxel
+        local = np.abs(box.to_box_frame(centres))
+        inner = np.all(local <= box.size_mm / 2.0 - voxel, axis=1)
+        states = grid[tuple(idx[inner].T)]
+        return int(np.count_nonzero((states != OCCUPIED) & (states != ROBOT)))
+
+    def _uncovered(self, box: Box, watch: WatchResult, silhouettes) -> list:
+        """Per view the silhouette pixels of the obstacle outside the box's grown projection.
+
+        The obstacle's silhouette in a view = the FOREGROUND regions (inside the cluster's window)
+        that touch the box's projection; separate regions belong to something else. Thin rims
+        (the change detector's label edges) are removed by a 3x3 erosion before counting.
+        """
+        tol = int(np.ceil(self.config.cover_tolerance_px))
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * tol + 1, 2 * tol + 1))
+        out = []
+        for v, (cam, sil) in enumerate(zip(self.rig.cameras, silhouettes)):
+            px = cam.project(box.corners())
+            if not np.all(np.isfinite(px)) or not cv2.countNonZero(sil):
+                out.append(0)
+                continue
+            sx, sy, sw, sh = cv2.boundingRect(sil)
+            x0, y0 = max(0, min(sx, int(px[:, 0].min())) - tol - 2), max(0, min(sy, int(px[:, 1].min())) - tol - 2)
+            x1 = min(sil.shape[1], max(sx + sw, int(px[:, 0].max()) + 1) + tol + 3)
+            y1 = min(sil.shape[0], max(sy + sh, int(px[:, 1].max()) + 1) + tol + 3)
+            s = sil[y0:y1, x0:x1]
+            hull = np.zeros_like(s)
+            cv2.fillConvexPoly(hull, np.round(cv2.convexHull(px.astype(np.float32)).reshape(-1, 2) - [x0, y0])
+                               .astype(np.int32), 1)
+            grown = cv2.dilate(hull, kernel)
+            n, comp = cv2.connectedComponents(s, connectivity=8)
+            touching = np.unique(comp[(grown > 0) & (s > 0)])
+            touching = touching[touching > 0]
+            mask = np.isin(comp, touching).astype(np.uint8)
+            left = mask & (grown == 0)
+            out.append(int(cv2.countNonZero(left)))
+        return out
 
     @staticmethod
     def _finish(result: Reconstruction, t_start: float) -> Reconstruction:

@@ -1,24 +1,40 @@
-"""Watching every frame of every camera: is an object in the cell, is it still, where is its top?
+"""Watching every synchronised set of frames: is anything in the guarded volume, and is it still?
 
-The chapter (section 3.3.1) binarises one image and looks for a closed contour with
-perimeter^2 / area near 16 (a square), then differences consecutive frames until the obstacle
-stops moving. A fixed binarisation fails on a textured floor and under changing light, so here:
+The chapter (section 3.3.1) binarises one grey image and looks for a square contour. That cannot
+see an obstacle of the floor's own grey, and a contour says nothing about where in 3D the object
+is. Here every set goes through three stages (issue 12):
 
-* **Binarisation = background subtraction.** Each camera keeps a colour model of the empty
-  cell (the mean of the first frames, then slowly updated where nothing is found). Before
-  differencing, a global gain (median ratio frame / background) compensates lighting changes.
-  What differs by more than ``foreground_threshold`` in any colour channel is foreground
-  (colour, because an object can be as bright as the floor but not the same colour). The floor's texture is part of the
-  background and cancels out; an arm mask (projected from the robot's kinematics) can be
-  passed in so that the robot itself is not an obstacle.
-* **Presence = any sizeable foreground region**, square or not: for safety anything that enters
-  holds the robot. The square test then finds the top face *inside* each region: the region's
-  pixels are split into bright/dark faces (Otsu), and a face contour with perimeter^2/area in
-  ``square_ratio_range`` (after polygon simplification, which removes the staircase bias of
-  pixel contours) is the top face, used to place the corner search window.
-* **Motion** = fraction of the object's pixels that changed since the previous frame.
+1. **Per-pixel labels per camera** (:class:`assys.perception.change.ChangeDetector`): BACKGROUND,
+   FOREGROUND (differs in colour or local structure), SHADOW (a confident cast shadow) or UNKNOWN.
+   UNKNOWN are the pixels covered by the robot arm: its link capsules projected into the view and
+   grown by ``arm_mask_margin_px`` (:func:`assys.perception.arm_mask.capsule_mask`), plus any mask
+   the caller adds (the arm eraser's history and start-up plate, fixed overlays).
+2. **Occupancy of the guarded volume** (:class:`assys.Occupancy`, C++): a voxel is free only if
+   some camera that has it in view sees background (or shadow) over its whole projection;
+   everything else is occupied (*unseen = occupied*). Voxels inside the arm's capsules grown by
+   ``robot_padding_mm`` are ROBOT. Occupied voxels form clusters, each with a conservative box.
+3. **Presence policy** (:meth:`Watcher.judge_cluster`), in :attr:`WatchResult.occupancy`:
 
-All of it runs on images downscaled by ``watch_scale`` (2: 320x240) to stay within a few ms.
+   * A cluster that does not touch the robot counts with all its voxels (unseen voxels too).
+   * A cluster that touches the robot counts only voxels that a camera actually sees as
+     FOREGROUND and that lie farther than ``robot_padding_mm`` + one voxel from the arm's
+     capsules. Its other voxels are occupied only because the arm hides them (its cone of
+     occlusion reaches ~300 mm below a link with the default rig) or are the arm's own fringe;
+     counting them would hold the robot wherever it goes. An obstacle that the arm hides
+     completely in every view is therefore not seen until the arm moves (issue 13).
+   * A cluster is an obstacle (``counts``) when its counted volume reaches
+     ``min_cluster_volume_mm3``. The default, 200 000 mm^3 (25 voxels of 20 mm), is a sixth of
+     the smallest test piece the system must always detect (a 70 mm cylinder, 300 mm tall:
+     1.15e6 mm^3; its visual hull is larger still), and far above what an isolated mislabelled
+     pixel can occupy (one voxel column where only that camera sees).
+
+   Presence = any cluster that counts.
+4. **Motion** per view: the fraction of the view's foreground pixels whose grey value changed by
+   more than ``motion_threshold`` since the previous set (after a global gain compensation);
+   ``still`` after ``still_frames`` quiet sets with something present.
+
+The labels are kept per view (:attr:`ViewWatch.labels`) for the reconstruction, which needs the
+obstacle's non-shadow silhouette, and for the pictures.
 """
 
 from __future__ import annotations
@@ -29,9 +45,16 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from ..box import Box
+from .arm_mask import capsule_mask
 from .config import PerceptionConfig
 
-__all__ = ["ViewWatch", "WatchResult", "Watcher", "square_ratio"]
+__all__ = ["ClusterReport", "OccupancyReport", "ViewWatch", "WatchResult", "Watcher", "square_ratio",
+           "BACKGROUND", "FOREGROUND", "SHADOW", "UNKNOWN", "FREE", "OCCUPIED", "ROBOT", "BLIND"]
+
+# Pixel labels (docs: INTERFACES, assys.perception.change) and voxel states (assys.Occupancy).
+BACKGROUND, FOREGROUND, SHADOW, UNKNOWN = 0, 1, 2, 3
+FREE, OCCUPIED, ROBOT, BLIND = 0, 1, 2, 3
 
 
 def square_ratio(polygon: np.ndarray) -> float:
@@ -43,18 +66,76 @@ def square_ratio(polygon: np.ndarray) -> float:
 
 @dataclass
 class ViewWatch:
-    """What one camera shows. Polygons are in full-resolution pixels."""
+    """What one camera shows. Polygons are in full-resolution pixels.
 
-    blobs: list = field(default_factory=list)       # foreground region outlines (K, 2) each
-    top_face: np.ndarray | None = None              # the square face's polygon, or None
-    object_blob: np.ndarray | None = None           # the region holding that face (else the largest)
-    top_ratio: float = float("nan")                 # its perimeter^2/area
-    moving_fraction: float = 0.0                    # changed fraction of the object's pixels
-    gain: float = 1.0                               # lighting compensation applied
+    Attributes
+    ----------
+    labels : uint8 (H, W) pixel labels (BACKGROUND, FOREGROUND, SHADOW, UNKNOWN), or None
+    blobs : outlines (K, 2) of the foreground regions (shadows left out)
+    object_blob : the largest of them, or None
+    top_face : kept for the pictures; always None (the corner window comes from the clusters)
+    moving_fraction : changed fraction of the view's foreground pixels since the previous set
+    gain : median frame/background grey ratio (lighting)
+    foreground_px, shadow_px, unknown_px : pixel counts per label
+    """
+
+    labels: np.ndarray | None = None
+    blobs: list = field(default_factory=list)
+    object_blob: np.ndarray | None = None
+    top_face: np.ndarray | None = None
+    moving_fraction: float = 0.0
+    gain: float = 1.0
+    foreground_px: int = 0
+    shadow_px: int = 0
+    unknown_px: int = 0
+    present: bool = False       # something counted in the volume and this view sees foreground
+
+
+@dataclass
+class ClusterReport:
+    """One cluster of occupied voxels and the presence policy's verdict on it.
+
+    Attributes
+    ----------
+    box : Box, conservative (contains every occupied voxel cube of the cluster), world mm
+    volume_mm3 : float, occupied volume of the cluster
+    voxel_count : int
+    counted_voxels : int, voxels the policy counts (see the module docstring)
+    seen : bool, some voxel is seen as foreground by a camera
+    touches_robot : bool
+    counts : bool, the cluster is an obstacle (presence)
+    why : str, the policy's reason
+    index_min, index_max : (3,) int, inclusive voxel index range
+    """
+
+    box: Box
+    volume_mm3: float
+    voxel_count: int
+    counted_voxels: int
+    seen: bool
+    touches_robot: bool
+    counts: bool
+    why: str
+    index_min: np.ndarray
+    index_max: np.ndarray
+
+
+@dataclass
+class OccupancyReport:
+    """The guarded volume for one set. ``grid[ix, iy, iz]``: 0 FREE, 1 OCCUPIED, 2 ROBOT, 3 BLIND;
+    voxel centre = ``origin_mm + (i + 0.5) * voxel_mm``."""
+
+    grid: np.ndarray
+    evidence: np.ndarray
+    origin_mm: np.ndarray
+    voxel_mm: float
+    clusters: list
+    timings_ms: dict = field(default_factory=dict)
 
     @property
-    def present(self) -> bool:
-        return bool(self.blobs)
+    def obstacles(self) -> list:
+        """The clusters that count as obstacles, largest first."""
+        return [c for c in self.clusters if c.counts]
 
 
 @dataclass
@@ -62,189 +143,311 @@ class WatchResult:
     """The verdict on one synchronised set of frames."""
 
     ready: bool                 # False while the background model is still being learnt
-    present: bool               # an object is in at least one view
-    square_views: int           # views where a square top face was found
-    moving: bool                # the object moved since the previous set
-    quiet_frames: int           # consecutive sets with an object and no motion
+    present: bool               # a cluster counts as an obstacle
+    moving: bool                # something present moved since the previous set
+    quiet_frames: int           # consecutive sets with an obstacle and no motion
     still: bool                 # quiet_frames >= config.still_frames
     views: list
     time_ms: float
+    occupancy: OccupancyReport | None = None
+    timings_ms: dict = field(default_factory=dict)
+
+    @property
+    def labels(self) -> list:
+        """Per view the uint8 label image (None before the model is ready)."""
+        return [v.labels for v in self.views]
+
+    @property
+    def clusters(self) -> list:
+        return [] if self.occupancy is None else self.occupancy.clusters
+
+
+def _segments_distance(points: np.ndarray, segments) -> np.ndarray:
+    """Distance (N,) from each point to the nearest capsule surface (axis distance - radius)."""
+    best = np.full(len(points), np.inf)
+    for p0, p1, radius in segments:
+        p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
+        d = p1 - p0
+        t = np.clip(((points - p0) @ d) / max(float(d @ d), 1e-12), 0.0, 1.0)
+        best = np.minimum(best, np.linalg.norm(points - (p0 + t[:, None] * d), axis=1) - float(radius))
+    return best
 
 
 class Watcher:
-    """Background models and motion state for a fixed set of cameras.
+    """Change detectors, occupancy and motion state for one calibrated rig.
 
     Parameters
     ----------
-    n_views : number of cameras
+    cameras : sequence of Camera (rig order)
     config : PerceptionConfig
     """
 
-    def __init__(self, n_views: int, config: PerceptionConfig = PerceptionConfig()):
-        if n_views < 1:
-            raise ValueError("a watcher needs at least one camera")
-        self.n_views = n_views
-        self.config = config
-        self._learn: list[list[np.ndarray]] = [[] for _ in range(n_views)]
-        self._background: list[np.ndarray | None] = [None] * n_views
-        self._previous: list[np.ndarray | None] = [None] * n_views
-        self._quiet = 0
-        s = config.watch_scale
-        self._kernel_open = np.ones((3, 3), np.uint8)
-        self._kernel_close = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
-        self._min_area = config.min_blob_area_px / (s * s)
-        self._max_area = config.max_blob_area_px / (s * s)
+    def __init__(self, cameras, config: PerceptionConfig = PerceptionConfig()):
+        from ..occupancy import Occupancy
+        from .change import ChangeConfig, ChangeDetector
 
+        self.cameras = list(cameras)
+        if not self.cameras:
+            raise ValueError("a watcher needs at least one camera")
+        self.n_views = len(self.cameras)
+        self.config = config
+        change_kwargs = {"learn_frames": config.background_frames}
+        change_kwargs.update(config.change)
+        change_config = ChangeConfig(**change_kwargs)
+        self._detectors = [ChangeDetector((cam.image_size[1], cam.image_size[0]), change_config)
+                           for cam in self.cameras]
+        self.occupancy = Occupancy(self.cameras, min_mm=tuple(config.guarded_min_mm),
+                                   max_mm=tuple(config.guarded_max_mm), voxel_mm=config.voxel_mm,
+                                   margin_px=config.voxel_margin_px)
+        self._learnt = [0] * self.n_views
+        self._mean: list = [None] * self.n_views        # colour background for the contrast image
+        self._previous: list = [None] * self.n_views
+        self._quiet = 0
+        self._sets = 0
+        self._kernel = np.ones((3, 3), np.uint8)
+
+    # ------------------------------------------------------------------ model
     @property
     def ready(self) -> bool:
-        return all(b is not None for b in self._background)
+        return all(d.ready for d in self._detectors) and all(m is not None for m in self._mean)
 
     def reset_background(self) -> None:
         """Forget the empty-cell model (e.g. after the cell was rearranged); it is learnt again."""
-        self._learn = [[] for _ in range(self.n_views)]
-        self._background = [None] * self.n_views
+        for d in self._detectors:
+            d.relearn()
+        self._learnt = [0] * self.n_views
+        self._mean = [None] * self.n_views
         self._quiet = 0
 
-    def _small(self, frame: np.ndarray):
-        """(colour, grey) at the watch scale; colour is the frame itself for grey cameras."""
-        if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8 or frame.ndim not in (2, 3):
-            raise ValueError(f"frames must be uint8 HxW or HxWx3 images, got {getattr(frame, 'dtype', type(frame))} "
-                             f"{getattr(frame, 'shape', '')}")
-        small = frame
-        for _ in range({1: 0, 2: 1, 4: 2}[self.config.watch_scale]):
-            small = cv2.pyrDown(small)
-        grey = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY) if small.ndim == 3 else small
-        return small, grey
+    def background_bgr(self, view: int) -> np.ndarray | None:
+        """The colour background model of one view (float32 H x W x 3), None while learning."""
+        return self._mean[view]
 
-    def watch(self, frames, arm_masks=None) -> WatchResult:
-        """Examine one synchronised set of frames (one BGR or grey image per camera).
-
-        ``arm_masks``: optional per-view uint8 masks (full resolution, non-zero = robot arm)
-        excluded from the foreground.
-        """
-        t0 = time.perf_counter()
+    def _check(self, frames) -> list:
         frames = list(frames)
         if len(frames) != self.n_views:
             raise ValueError(f"expected {self.n_views} frames, got {len(frames)}")
-        smalls = [self._small(f) for f in frames]
-        greys = [g for _, g in smalls]
+        out = []
+        for cam, frame in zip(self.cameras, frames):
+            if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8 or frame.ndim not in (2, 3):
+                raise ValueError(f"{cam.name}: frames must be uint8 HxW or HxWx3 images, got "
+                                 f"{getattr(frame, 'dtype', type(frame))} {getattr(frame, 'shape', '')}")
+            if frame.shape[:2] != cam.image_size[::-1]:
+                raise ValueError(f"{cam.name}: frame is {frame.shape[1]}x{frame.shape[0]}, calibration is "
+                                 f"{cam.image_size[0]}x{cam.image_size[1]}")
+            out.append(frame if frame.ndim == 3 else cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR))
+        return out
+
+    def unknown_masks(self, arm_segments=(), extra_masks=None) -> list:
+        """Per view the uint8 mask (1 = UNKNOWN): projected arm capsules + margin, plus ``extra_masks``."""
+        out = []
+        for v, cam in enumerate(self.cameras):
+            w, h = cam.image_size
+            m = capsule_mask(cam, arm_segments, self.config.arm_mask_margin_px) if len(arm_segments) else \
+                np.zeros((h, w), np.uint8)
+            if extra_masks is not None and extra_masks[v] is not None:
+                extra = np.asarray(extra_masks[v])
+                if extra.shape != (h, w):
+                    raise ValueError(f"{cam.name}: unknown mask is {extra.shape[::-1]}, image is {w}x{h}")
+                m = cv2.bitwise_or(m, (extra != 0).astype(np.uint8))
+            out.append(m)
+        return out
+
+    # ------------------------------------------------------------------ one set
+    def watch(self, frames, arm_segments=(), unknown_masks=None) -> WatchResult:
+        """Examine one synchronised set of frames (one BGR or grey image per camera).
+
+        Parameters
+        ----------
+        frames : one uint8 image per camera, full resolution
+        arm_segments : iterable of (p0_mm, p1_mm, radius_mm)
+            The robot's link capsules (world mm): their pixels are UNKNOWN, their voxels ROBOT.
+        unknown_masks : optional per-view uint8 masks (non-zero = not observable), added to the
+            arm's projection (e.g. the arm eraser's history and plate masks).
+        """
+        t0 = time.perf_counter()
+        cfg = self.config
+        frames = self._check(frames)
+        arm_segments = [(np.asarray(p0, float), np.asarray(p1, float), float(r)) for p0, p1, r in arm_segments]
+        timings = {}
         if not self.ready:
-            for v, (colour, g) in enumerate(smalls):
-                if self._background[v] is None:
-                    self._learn[v].append(colour.astype(np.float32))
-                    if len(self._learn[v]) >= self.config.background_frames:
-                        self._background[v] = np.mean(self._learn[v], axis=0).astype(np.float32)
-                        self._learn[v] = []
-                self._previous[v] = g
-            return WatchResult(False, False, 0, False, 0, False, [ViewWatch() for _ in greys],
+            for v, frame in enumerate(frames):
+                if not self._detectors[v].ready:
+                    self._detectors[v].learn(frame)
+                    self._learnt[v] += 1
+                    acc = frame.astype(np.float32)
+                    self._mean[v] = acc if self._mean[v] is None else \
+                        self._mean[v] + (acc - self._mean[v]) / self._learnt[v]
+                self._previous[v] = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+            return WatchResult(False, False, False, 0, False, [ViewWatch() for _ in frames],
                                (time.perf_counter() - t0) * 1e3)
+        t = time.perf_counter()
+        masks = self.unknown_masks(arm_segments, unknown_masks)
+        timings["arm_masks"] = (time.perf_counter() - t) * 1e3
+        t = time.perf_counter()
+        labels = []
+        for v, frame in enumerate(frames):
+            result = self._detectors[v].classify(frame, masks[v])
+            labels.append(np.ascontiguousarray(result.labels, dtype=np.uint8))
+        timings["change"] = (time.perf_counter() - t) * 1e3
+        t = time.perf_counter()
+        capsules = [(p0, p1, r + cfg.robot_padding_mm) for p0, p1, r in arm_segments]
+        occ = self.occupancy.update(labels, robot_capsules=capsules)
+        timings["occupancy"] = (time.perf_counter() - t) * 1e3
+        t = time.perf_counter()
+        report = self._report(occ, capsules)
+        timings["policy"] = (time.perf_counter() - t) * 1e3
+        present = bool(report.obstacles)
+
+        t = time.perf_counter()
         views = []
         any_motion = False
-        for v, (colour, grey) in enumerate(smalls):
-            arm = None
-            if arm_masks is not None and arm_masks[v] is not None:
-                arm = cv2.resize(arm_masks[v], (grey.shape[1], grey.shape[0]), interpolation=cv2.INTER_NEAREST)
-            view = self._watch_view(v, colour, grey, arm)
+        for v, frame in enumerate(frames):
+            view = self._view(v, frame, labels[v], present)
             views.append(view)
-            any_motion |= view.moving_fraction > self.config.motion_fraction
-            self._previous[v] = grey
-        present = any(view.present for view in views)
+            any_motion |= present and view.moving_fraction > cfg.motion_fraction
+        timings["views"] = (time.perf_counter() - t) * 1e3
+        t = time.perf_counter()
+        self._sets += 1
+        if self._sets % cfg.adapt_every == 0:  # slow drift: every few sets is enough, and cheaper
+            for v, frame in enumerate(frames):
+                self._detectors[v].adapt(frame, labels[v])
+                keep = (labels[v] == BACKGROUND).astype(np.uint8)
+                cv2.accumulateWeighted(frame, self._mean[v], cfg.mean_update_rate, mask=keep)
+        timings["adapt"] = (time.perf_counter() - t) * 1e3
         if present and not any_motion:
             self._quiet += 1
         else:
             self._quiet = 0
-        square_views = sum(view.top_face is not None for view in views)
-        return WatchResult(True, present, square_views, present and any_motion, self._quiet,
-                           present and self._quiet >= self.config.still_frames, views,
-                           (time.perf_counter() - t0) * 1e3)
+        total = (time.perf_counter() - t0) * 1e3
+        timings["total"] = total
+        return WatchResult(True, present, present and any_motion, self._quiet,
+                           present and self._quiet >= cfg.still_frames, views, total, report, timings)
 
-    def _watch_view(self, v: int, colour: np.ndarray, grey: np.ndarray, arm: np.ndarray | None) -> ViewWatch:
+    def _view(self, v: int, frame: np.ndarray, labels: np.ndarray, present: bool) -> ViewWatch:
         cfg = self.config
-        bg = self._background[v]
-        if bg.shape != colour.shape:
-            raise ValueError(f"camera {v}: frame size changed from {bg.shape[1::-1]} to {colour.shape[1::-1]} (x{cfg.watch_scale})")
-        # Lighting: the median ratio over a sparse grid is robust to the object itself.
-        sparse = colour[::4, ::4].astype(np.float32)
-        gain = float(np.median(sparse / np.maximum(bg[::4, ::4], 1.0)))
-        expected = cv2.convertScaleAbs(bg, alpha=gain)
-        diff = cv2.absdiff(colour, expected)
-        if diff.ndim == 3:  # colour tells a yellow foam block from a grey floor of the same brightness
-            b, g, r = cv2.split(diff)
-            diff = cv2.max(cv2.max(b, g), r)
-        _, fg = cv2.threshold(diff, cfg.foreground_threshold, 1, cv2.THRESH_BINARY)
-        if arm is not None:
-            fg[arm > 0] = 0
-        fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, self._kernel_open)
-        fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, self._kernel_close)
-        contours, _ = cv2.findContours(fg, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-        s = cfg.watch_scale
-        view = ViewWatch(gain=gain)
-        object_mask = np.zeros_like(fg)
-        best = None
-        largest = None
-        for contour in contours:
-            area = cv2.contourArea(contour)
-            if not self._min_area <= area <= self._max_area:
-                continue
-            outline = contour.reshape(-1, 2).astype(float) * s + (s - 1) / 2.0
-            view.blobs.append(outline)
-            if largest is None or area > largest[0]:
-                largest = (area, outline)
-            cv2.drawContours(object_mask, [contour], -1, 1, thickness=-1)
-            face = self._square_face(grey, contour)
-            # Several square faces (clutter): the obstacle is the largest one.
-            if face is not None and (best is None or cv2.contourArea(face[0].astype(np.float32)) >
-                                     cv2.contourArea(best[0].astype(np.float32))):
-                best = (face[0], face[1], outline)
-        if best is not None:
-            view.top_face = best[0] * s + (s - 1) / 2.0
-            view.top_ratio = best[1]
-            view.object_blob = best[2]
-        elif largest is not None:
-            view.object_blob = largest[1]
-        # Background maintenance: follow slow lighting drift where there is no object.
-        grown = cv2.dilate(object_mask, self._kernel_close) if view.blobs else None
-        keep = None if grown is None else (grown == 0).astype(np.uint8)
-        cv2.accumulateWeighted(colour, bg, 0.05, mask=keep)
+        fg = (labels == FOREGROUND).astype(np.uint8)
+        view = ViewWatch(labels=labels, foreground_px=int(cv2.countNonZero(fg)),
+                         shadow_px=int(np.count_nonzero(labels == SHADOW)),
+                         unknown_px=int(np.count_nonzero(labels == UNKNOWN)))
+        grey = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+        if view.foreground_px:
+            opened = cv2.morphologyEx(fg, cv2.MORPH_OPEN, self._kernel)
+            contours, _ = cv2.findContours(opened, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+            big = [c for c in contours if cv2.contourArea(c) >= cfg.min_blob_area_px]
+            view.blobs = [c.reshape(-1, 2).astype(float) for c in big]
+            if big:
+                view.object_blob = max(view.blobs, key=lambda c: cv2.contourArea(c.astype(np.float32)))
+        view.present = present and bool(view.blobs)
         previous = self._previous[v]
-        if view.blobs and previous is not None:
-            _, moved = cv2.threshold(cv2.absdiff(grey, previous), cfg.motion_threshold, 1, cv2.THRESH_BINARY)
-            changed = cv2.countNonZero(cv2.bitwise_and(moved, grown))
-            view.moving_fraction = changed / max(1.0, float(cv2.countNonZero(object_mask)))
+        if previous is not None:
+            sparse_prev = previous[::8, ::8].astype(np.float32)
+            view.gain = float(np.median(grey[::8, ::8] / np.maximum(sparse_prev, 1.0)))
+            if present and view.foreground_px:
+                expected = cv2.convertScaleAbs(previous, alpha=view.gain)
+                _, moved = cv2.threshold(cv2.absdiff(grey, expected), cfg.motion_threshold, 1, cv2.THRESH_BINARY)
+                region = cv2.dilate(fg, self._kernel, iterations=2)
+                region[labels == UNKNOWN] = 0
+                changed = cv2.countNonZero(cv2.bitwise_and(moved, region))
+                view.moving_fraction = changed / max(1.0, float(view.foreground_px))
+        self._previous[v] = grey
         return view
 
-    def _square_face(self, grey: np.ndarray, contour: np.ndarray):
-        """The most square face inside a foreground region: (polygon (K,2), ratio) or None."""
-        lo, hi = self.config.square_ratio_range
-        x, y, w, h = cv2.boundingRect(contour)
-        pad = 3
-        x0, y0 = max(0, x - pad), max(0, y - pad)
-        x1, y1 = min(grey.shape[1], x + w + pad), min(grey.shape[0], y + h + pad)
-        x, y, w, h = x0, y0, x1 - x0, y1 - y0
-        mask = np.zeros((h, w), np.uint8)
-        cv2.drawContours(mask, [contour - [x, y]], -1, 255, thickness=-1)
-        patch = grey[y:y + h, x:x + w]
-        inside = patch[mask > 0]
-        candidates = [mask]
-        if inside.size > 20 and np.ptp(inside) > 10:
-            t, _ = cv2.threshold(inside.reshape(-1, 1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-            # The foreground mask can miss a face's rim where the floor happens to be as bright;
-            # a face brighter than the split is taken a few pixels beyond it (the floor is darker).
-            near = cv2.dilate(mask, self._kernel_close) > 0
-            bright = ((patch > t) & near).astype(np.uint8)
-            dark = ((patch <= t) & (mask > 0)).astype(np.uint8)
-            candidates += [cv2.morphologyEx(bright, cv2.MORPH_OPEN, self._kernel_open),
-                           cv2.morphologyEx(dark, cv2.MORPH_OPEN, self._kernel_open)]
-        best = None
-        for cand in candidates:
-            cs, _ = cv2.findContours(cand, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-            for c in cs:
-                if cv2.contourArea(c) < self._min_area / 3:
-                    continue
-                poly = cv2.approxPolyDP(c, 0.03 * cv2.arcLength(c, True), True).reshape(-1, 2)
-                if len(poly) < 4 or len(poly) > 6:
-                    continue
-                r = square_ratio(poly)
-                if lo <= r <= hi and (best is None or abs(r - 16.0) < abs(best[1] - 16.0)):
-                    best = (poly.astype(float) + [x, y], r)
-        return best
+    # ------------------------------------------------------------------ presence policy
+    def _report(self, occ, capsules) -> OccupancyReport:
+        """The policy's verdict on every cluster (module docstring), clusters that count first."""
+        cfg = self.config
+        grid, evidence = np.asarray(occ.grid), np.asarray(occ.evidence)
+        voxel = float(self.occupancy.voxel_mm)
+        origin = np.asarray(self.occupancy.origin_mm, float)
+        need = cfg.min_cluster_volume_mm3 / voxel ** 3
+        # A voxel counts when at least min(min_evidence_views, coverage) cameras see FOREGROUND
+        # at its centre: a disc that merely touches a stray foreground pixel in every view (jitter
+        # on a painted line, JPEG) is occupied for safety, but is no evidence of an object.
+        coverage = np.asarray(self.occupancy.coverage)
+        strong = (grid == OCCUPIED) & (evidence >= np.maximum(np.minimum(cfg.min_evidence_views, coverage), 1))
+        lows = np.array([np.asarray(c.index_min, int) for c in occ.clusters]).reshape(-1, 3)
+        highs = np.array([np.asarray(c.index_max, int) for c in occ.clusters]).reshape(-1, 3)
+        # A cluster's voxels are the OCCUPIED ones within its bounds unless another cluster's
+        # bounds overlap them; only then are the components labelled here.
+        overlap = np.all((lows[:, None] <= highs[None]) & (highs[:, None] >= lows[None]), axis=2)
+        np.fill_diagonal(overlap, False)
+        labels = count_by = None
+        if overlap.any():
+            labels, n = label_components(grid == OCCUPIED)
+            count_by = np.bincount(labels.ravel(), minlength=n + 1)
+        clusters = []
+        for i, c in enumerate(occ.clusters):
+            lo, hi = lows[i], highs[i]
+            sub = (slice(lo[0], hi[0] + 1), slice(lo[1], hi[1] + 1), slice(lo[2], hi[2] + 1))
+            if overlap[i].any():
+                inside = np.unique(labels[sub])
+                inside = inside[inside > 0]
+                same = inside[count_by[inside] == int(c.voxel_count)]
+                # our component of the same size there; failing that (another connectivity)
+                # every component within the bounds, which errs towards presence
+                member = np.isin(labels[sub], same[:1] if len(same) else inside)
+            else:
+                member = grid[sub] == OCCUPIED
+            mine = member & strong[sub]
+            if not c.touches_robot:
+                counted = int(np.count_nonzero(mine))
+                why = f"voxels seen as foreground by >= {cfg.min_evidence_views} cameras"
+            else:
+                idx = np.argwhere(mine)
+                if len(idx):
+                    centres = origin + (idx + lo + 0.5) * voxel
+                    # capsules already carry robot_padding_mm; one voxel more for the arm's fringe
+                    counted = int(np.count_nonzero(_segments_distance(centres, capsules) > voxel))
+                else:
+                    counted = 0
+                why = (f"touches the arm: voxels seen as foreground by >= {cfg.min_evidence_views} cameras "
+                       f"beyond the padding + one voxel")
+            counts = counted >= need
+            verdict = "obstacle" if counts else "ignored"
+            clusters.append(ClusterReport(c.box, float(c.volume_mm3), int(c.voxel_count), counted, bool(c.seen),
+                                          bool(c.touches_robot), counts,
+                                          f"{verdict}: {counted} counted voxels (need {need:.0f}); {why}", lo, hi))
+        clusters.sort(key=lambda c: (not c.counts, -c.volume_mm3))
+        return OccupancyReport(grid, evidence, origin, voxel, clusters, dict(getattr(occ, "timings_ms", {}) or {}))
+
+
+def label_components(mask: np.ndarray):
+    """26-connected components of a boolean (nx, ny, nz) grid: (int32 labels, count).
+
+    Each z slice is labelled with OpenCV (8-connected); components of neighbouring slices that
+    touch (also diagonally) are merged by propagating the smallest label along those links.
+    """
+    nx, ny, nz = mask.shape
+    labels = np.zeros(mask.shape, np.int32)
+    base = 0
+    for z in np.flatnonzero(mask.any(axis=(0, 1))):
+        n, lab = cv2.connectedComponents(mask[:, :, z].astype(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+        if n > 1:
+            labels[:, :, z] = np.where(lab > 0, lab + base, 0)
+            base += n - 1
+    if base == 0:
+        return labels, 0
+    padded = np.pad(labels, ((1, 1), (1, 1), (0, 0)))
+    links = []
+    for dx in (0, 1, 2):
+        for dy in (0, 1, 2):
+            lower = padded[dx:dx + nx, dy:dy + ny, :-1]
+            upper = labels[:, :, 1:]
+            m = (lower > 0) & (upper > 0)
+            if m.any():
+                links.append(lower[m].astype(np.int64) * (base + 1) + upper[m])
+    root = np.arange(base + 1)
+    if links:
+        code = np.unique(np.concatenate(links))
+        a, b = code // (base + 1), code % (base + 1)
+        while True:
+            low = np.minimum(root[a], root[b])
+            before = root.copy()
+            np.minimum.at(root, a, low)
+            np.minimum.at(root, b, low)
+            root = root[root]  # pointer jumping
+            if np.array_equal(root, before):
+                break
+    _, compact = np.unique(root, return_inverse=True)
+    return compact[labels].astype(np.int32), int(compact.max())

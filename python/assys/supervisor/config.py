@@ -40,6 +40,9 @@ class SupervisorConfig:
         Image regions never watched (a camera's text overlay), px.
     leg_check_step_mm : float
         Sampling of the regular program's legs when checking them against a known box, mm.
+    new_obstacle_margin_mm : float
+        While avoiding known obstacles, a cluster whose footprint comes no closer than this to
+        any of them is a new obstacle: the robot is held.
     """
 
     frame_timeout_s: float = 0.15
@@ -52,11 +55,12 @@ class SupervisorConfig:
     erase_margin_px: float = 12.0
     ignore_px: tuple = ()
     leg_check_step_mm: float = 10.0
+    new_obstacle_margin_mm: float = 100.0
 
     def __post_init__(self):
         check_fields(self, positive=("frame_timeout_s", "startup_timeout_s", "avoid_speed_mm_s", "hold_timeout_s",
                                      "leg_check_step_mm"),
-                     non_negative=("uncertainty_factor", "erase_margin_px"),
+                     non_negative=("uncertainty_factor", "erase_margin_px", "new_obstacle_margin_mm"),
                      integers=("clear_frames", "reconstruct_attempts"))
         regions = []
         for region in self.ignore_px:

@@ -141,7 +141,9 @@ class Supervisor:
         self._watch = None
         self._masks = None
         self._reconstruction = None
-        self._box: Optional[Box] = None
+        self._box: Optional[Box] = None     # the largest known obstacle (pictures, summaries)
+        self._obstacles: list = []           # every obstacle the planner keeps clear of
+        self._segment_history: list = []     # the arm's capsules of the last sets (pose latency)
         self._boxes_seen: list = []
         self._plan = None
         self._commands = np.zeros((0, 6))
@@ -554,7 +556,11 @@ class Supervisor:
             self._start_standing()
             self.eraser.learn_plate(frames, segments)
         masks = self.eraser.masks(segments)
-        watch = self.detector.watch(self.eraser.erase(frames, masks), arm_masks=masks)
+        # The arm's pixels are UNKNOWN (its capsules of the last sets, the plate and fixed masks),
+        # its voxels ROBOT; perception needs no erased pictures.
+        self._segment_history = (self._segment_history + [segments])[-3:]
+        robot = [capsule for past in self._segment_history for capsule in past]
+        watch = self.detector.watch(frames, arm_segments=robot, unknown_masks=masks)
         if watch.ready:
             self.timings.add("detect", (time.perf_counter() - t0) * 1e3)
         with self._lock:
@@ -603,7 +609,7 @@ class Supervisor:
         self._resume_regular("started: background learnt, regular program running")
 
     def _on_monitoring(self, watch, frames, segments, t_set) -> None:
-        if watch.present and (self._box is None or self._moving(watch, segments)):
+        if watch.present and (self._box is None or self._moving(watch, segments) or self._unexplained(watch)):
             views = sum(v.present for v in watch.views)
             self._hold_for_obstacle(f"obstacle in view ({views} of {len(watch.views)} views"
                                     f"{', moving' if watch.moving else ''}): robot held", from_motion=True)
@@ -613,7 +619,7 @@ class Supervisor:
             self._clear_count += 1
             if self._clear_count >= self.config.clear_frames:
                 with self._lock:
-                    self._box = None
+                    self._box, self._obstacles = None, []
                     self._transition(State.RESUME, f"cell clear for {self._clear_count} sets")
                 self._clear_count = 0
             return
@@ -641,26 +647,38 @@ class Supervisor:
         with self._lock:
             self._reconstruction = rec
         self._attempts += 1
-        if not rec.ok:
+        # Every obstacle is planned around: precise boxes where the corner pipeline gave one that
+        # explains the images, the clusters' conservative boxes otherwise (avoided like boxes).
+        problem = ""
+        if not rec.obstacles:
+            problem = rec.reason or "no obstacle reconstructed"
+        elif len(rec.obstacles) > self.avoidance.max_obstacles:
+            problem = (f"{len(rec.obstacles)} obstacles, the planner takes at most {self.avoidance.max_obstacles}: "
+                       f"robot stays held")
+        if problem:
             if self._attempts >= self.config.reconstruct_attempts:
-                self._fault(f"reconstruction failed {self._attempts} times: {rec.reason}")
+                self._fault(f"reconstruction failed {self._attempts} times: {problem}")
             else:
-                self.log.note("reconstruction_failed", rec.reason, attempt=self._attempts)
+                self.log.note("reconstruction_failed", problem, attempt=self._attempts)
             return
-        box = rec.box
+        boxes = list(rec.obstacles)
+        box = boxes[0]
+        kinds = [("box" if p else "conservative box") for p in rec.precise]
+        others = "" if len(boxes) == 1 else f"; {len(boxes) - 1} more obstacle(s) ({', '.join(kinds[1:])})"
+        refused = "" if rec.precise[0] else f" ({rec.reasons[0]})"
         with self._lock:
-            self._box = box
+            self._box, self._obstacles = box, boxes
             self._boxes_seen.append(box)
-            self._transition(State.PLAN, f"box at {np.round(box.center_mm).tolist()} mm, size "
+            self._transition(State.PLAN, f"{kinds[0]} at {np.round(box.center_mm).tolist()} mm, size "
                              f"{np.round(box.size_mm).tolist()} mm, yaw {box.yaw_deg:.1f} deg, "
-                             f"uncertainty {box.uncertainty_mm:.1f} mm")
+                             f"uncertainty {box.uncertainty_mm:.1f} mm{refused}{others}")
         self._plan_and_send()
 
     def _on_plan(self, watch, frames, segments, t_set) -> None:
         self._plan_and_send()
 
     def _on_avoid(self, watch, frames, segments, t_set) -> None:
-        if self._moving(watch, segments) or (watch.present and self._box is None):
+        if self._moving(watch, segments) or (watch.present and (self._box is None or self._unexplained(watch))):
             self._hold_for_obstacle("obstacle moved during the alternative path: robot held")
             return
         with self._lock:
@@ -675,12 +693,12 @@ class Supervisor:
                 self._transition(State.RESUME, "alternative path done: at the regular point")
 
     def _on_resume(self, watch, frames, segments, t_set) -> None:
-        if watch.present and (self._box is None or self._moving(watch, segments)):
+        if watch.present and (self._box is None or self._moving(watch, segments) or self._unexplained(watch)):
             self._hold_for_obstacle("obstacle in view while resuming: robot held")
             return
         if watch.present:
             self._clear_count = 0
-            if not self._blocked_leg(self._box):
+            if not any(self._blocked_leg(b) for b in self._obstacles):
                 self._resume_regular("the known obstacle does not block the regular program")
                 return
             with self._lock:
@@ -691,7 +709,7 @@ class Supervisor:
         self._clear_count += 1
         if self._clear_count >= self.config.clear_frames:
             with self._lock:
-                self._box = None
+                self._box, self._obstacles = None, []
             self._resume_regular(f"cell clear for {self._clear_count} sets: regular program resumed")
 
     ON_STATE = {State.STARTING: _on_starting, State.MONITORING: _on_monitoring, State.OBSTACLE: _on_obstacle,
@@ -727,16 +745,16 @@ class Supervisor:
         self._drain_requests()  # a hold request that came during the resume holds the robot again
 
     def _plan_and_send(self) -> None:
-        box = self._box
-        if box is None:
+        boxes = list(self._obstacles)
+        if not boxes:
             self._fault("internal: PLAN without a box")
             return
         pose = np.asarray(self.link.read_pose(), float)
         goal = self.regular_program[self._goal_index]
-        clearance = self._clearance_mm(box)
+        clearance = max(self._clearance_mm(b) for b in boxes)
         config = replace(self.avoidance, clearance_mm=clearance)
         t0 = time.perf_counter()
-        plan = plan_avoidance(pose, goal, [box], tool=self.tool, config=config)
+        plan = plan_avoidance(pose, goal, boxes, tool=self.tool, config=config)
         self.timings.add("plan", (time.perf_counter() - t0) * 1e3)
         with self._lock:
             self._plan = plan
@@ -783,16 +801,31 @@ class Supervisor:
                                     self.tool.radius_mm + self._clearance_mm(box), self.config.leg_check_step_mm)
 
     def _moving(self, watch, segments) -> bool:
-        """Motion in a view where the arm does not overlap the known box (else the arm passing
-        over the box would look like the box moving)."""
+        """Motion in a view where the arm overlaps none of the known obstacles (else the arm
+        passing over one would look like it moving)."""
         if self._box is None:
             return bool(watch.moving)
         threshold = self.perception.motion_fraction
-        corners = self._box.corners()
+        corners = [b.corners() for b in self._obstacles]
         masks = self.eraser.recent_arm_masks()
         for v, view in enumerate(watch.views):
             if view.moving_fraction <= threshold:
                 continue
-            if masks is None or not box_meets_arm(self._cams[v], corners, masks[v]):
+            if masks is None or not any(box_meets_arm(self._cams[v], c, masks[v]) for c in corners):
                 return True
         return False
+
+    def _unexplained(self, watch) -> bool:
+        """A cluster that counts as an obstacle but meets none of the known obstacles (their
+        footprints grown by ``new_obstacle_margin_mm``): a new obstacle, so the robot is held."""
+        occupancy = getattr(watch, "occupancy", None)
+        if not self._obstacles or occupancy is None:
+            return False
+        margin = self.config.new_obstacle_margin_mm
+        return any(not any(_footprints_meet(c.box, b, margin) for b in self._obstacles) for c in occupancy.obstacles)
+
+
+def _footprints_meet(a: Box, b: Box, margin_mm: float) -> bool:
+    """Whether the x-y bounding rectangles of two boxes' corners, grown by ``margin_mm``, overlap."""
+    ca, cb = a.corners()[:, :2], b.corners()[:, :2]
+    return bool(np.all(ca.min(axis=0) - margin_mm <= cb.max(axis=0)) and np.all(cb.min(axis=0) - margin_mm <= ca.max(axis=0)))

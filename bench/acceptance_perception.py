@@ -49,6 +49,34 @@ def bounds_met(suite: str, s: dict) -> list:
     return missed
 
 
+def _f(value, digits=1):
+    return "n/a" if value is None or value != value else f"{value:.{digits}f}"
+
+
+def markdown(report: dict) -> str:
+    """The figures as the table of bench/RESULTS.md and docs/perception.md."""
+    rows = ["| suite | bound (issue 12) | measured |", "|---|---|---|"]
+    for suite, s in report.items():
+        if suite == "detection":
+            per = ", ".join(f"{k[5:]} {v}" for k, v in s.items() if k.startswith("held "))
+            rows.append(f"| detection capability | held in 100 % of >= 1,000 placements | {s['held']}/{s['placements']} held ({per}) |")
+        elif suite == "empty":
+            rows.append(f"| empty cell | no hold in >= 1,000 sets | {s['holds']} holds in {s['sets']} sets |")
+        elif suite == "mixed":
+            rows.append(f"| conservative occupancy | 100 % of >= 500 scenes (>= 100 non-box) | {s['conservative_ok']}/{s['scenes']} "
+                        f"scenes ({s['non_box_scenes']} non-box); over-estimate occupied/true volume median "
+                        f"{_f(s['overestimate_median'])}, p95 {_f(s['overestimate_p95'])} |")
+            rows.append(f"| never a wrong box | 0 violations | {s['scenes'] - s['boxes_ok']} scenes with a violation |")
+            rows.append(f"| precise box accepted (plain/taped boxes, shadows) | >= 80 % | {s['precise_accepted']}/"
+                        f"{s['precise_eligible']}; top-corner error median {_f(s['precise_corner_err_median_mm'])} mm, "
+                        f"p95 {_f(s['precise_corner_err_p95_mm'])} mm, max {_f(s['precise_corner_err_max_mm'])} mm |")
+        elif suite == "uncertainty":
+            rows.append(f"| uncertainty (poses off 2 mm / 0.1 deg) | true corner within 3 x uncertainty_mm in >= 99 % | "
+                        f"{s['within']}/{s['scored']} scored scenes (precise box in {s['scored']} of {s['scenes']}); "
+                        f"error/uncertainty median {_f(s['ratio_median'], 2)}, p99 {_f(s['ratio_p99'], 2)} |")
+    return "\n".join(rows)
+
+
 def _run(job):
     return acc.run_case(*job)
 
@@ -106,6 +134,7 @@ def main(argv=None) -> int:
             print(f"  {key}: {round(value, 3) if isinstance(value, float) else value}")
     if args.json:
         args.json.write_text(json.dumps(report, indent=2, default=str))
+    print("\n" + markdown(report))
     print("all issue-12 bounds met" if not missed_all else "bounds NOT met:\n  " + "\n  ".join(missed_all))
     return 1 if missed_all else 0
 

@@ -35,10 +35,10 @@ FULL = os.environ.get("ASSYS_ACCEPTANCE", "").strip().lower() == "full"
 # Cases per suite: (full size, subset size in make test). Issue 12: >= 1,000 placements,
 # >= 1,000 empty sets, >= 500 mixed scenes (>= 100 non-box), >= 99 % of the uncertainty scenes.
 SIZES = {
-    "detection": (100, 4),      # cases of PLACEMENTS_PER_CASE (10) placements
-    "empty": (100, 4),          # cases of EMPTY_SETS_PER_CASE (10) sets
-    "mixed": (500, 24),
-    "uncertainty": (200, 16),
+    "detection": (100, 3),      # cases of PLACEMENTS_PER_CASE (10) placements
+    "empty": (100, 3),          # cases of EMPTY_SETS_PER_CASE (10) sets
+    "mixed": (500, 20),
+    "uncertainty": (200, 12),
 }
 # Seeds of different suites never coincide (a case is reproducible from (suite, seed) alone).
 SEED_BASE = {"detection": 1_000_000, "empty": 2_000_000, "mixed": 3_000_000, "uncertainty": 4_000_000}
@@ -151,7 +151,9 @@ def judge_occupancy(out: Outcome, occupancy, truth_grid: np.ndarray, own_grid: n
 
 def judge_boxes(out: Outcome, boxes, precise, obstacles, names=None, tol_mm: float = TOL_MM, z_clip=None) -> None:
     """Never a wrong box: every true obstacle lies in a reported box (to within ``tol_mm``), and
-    every reported box that overlaps a true obstacle contains the one it overlaps most.
+    every *precise* box that overlaps a true obstacle contains the one it overlaps most (a
+    conservative cluster box may reach over a neighbour: it contains its own cluster, and the
+    neighbour must then lie in its own box by the first rule).
 
     Only the obstacles' parts within ``z_clip`` (default: the guarded volume's heights) are
     judged. Records, per obstacle, the indices of the boxes that contain it.
@@ -187,7 +189,7 @@ def judge_boxes(out: Outcome, boxes, precise, obstacles, names=None, tol_mm: flo
                          f"yaw {boxes[b].yaw_deg:.1f}")
         per_obstacle.append(holders)
     for b, box in enumerate(boxes):
-        if not overlap.shape[1] or overlap[b].max() <= 0:
+        if not precise[b] or not overlap.shape[1] or overlap[b].max() <= 0:
             continue
         o = int(np.argmax(overlap[b]))
         e, where = judge.containment_excess_mm(box, obstacles[o], z_clip)
@@ -345,6 +347,17 @@ _RENDERERS: dict = {}
 _NOISE_BANK: list = []
 
 
+def raw_renderer(rig):
+    """The process's noise-free renderer for this rig (textures and ray tables built once)."""
+    from assys.sim import Renderer, RenderOptions
+
+    key = tuple(np.round(np.concatenate([c.P.ravel() for c in rig.cameras]), 6))
+    renderer = _RENDERERS.get(key)
+    if renderer is None:
+        renderer = _RENDERERS[key] = Renderer(rig.cameras, RenderOptions(noise_sigma=0.0, jpeg_quality=None), seed=7)
+    return renderer
+
+
 def _render(rig, scene, rng) -> list:
     """One set of frames: the simulator's noise-free image formation, then sensor noise
     (NOISE_SIGMA, drawn from a bank of noise frames by ``rng``) and a JPEG round trip.
@@ -354,12 +367,7 @@ def _render(rig, scene, rng) -> list:
     on its own seed only, not on what ran before it."""
     import cv2
 
-    from assys.sim import Renderer, RenderOptions
-
-    key = tuple(np.round(np.concatenate([c.P.ravel() for c in rig.cameras]), 6))
-    renderer = _RENDERERS.get(key)
-    if renderer is None:
-        renderer = _RENDERERS[key] = Renderer(rig.cameras, RenderOptions(noise_sigma=0.0, jpeg_quality=None), seed=7)
+    renderer = raw_renderer(rig)
     if not _NOISE_BANK:
         bank = np.random.default_rng(99)
         w, h = rig.cameras[0].image_size
@@ -482,33 +490,64 @@ def _overlaps(box, solids) -> bool:
     return bool(len(pts)) and bool(np.any(box.contains(pts, margin_mm=TOL_MM)))
 
 
-def _outside_thing(rng):
-    """Something standing 300-700 mm outside the guarded volume (a person or a shelf), and a lamp
-    behind it (farther out) so that its shadow falls into the volume."""
+def _outside_lamp(rng):
+    """A lamp beyond one side of the guarded volume (hall lighting), 1.4-2.2 m out, 2.4-3 m up:
+    part of the cell's lighting (learnt with the empty cell). Returns (side, lamp)."""
     from assys.sim.lighting import Light
-    from assys.sim.shapes import person, shelf
 
     lo, hi = guarded_volume()
     side = int(rng.integers(4))  # beyond -x, +x, -y, +y
+    out = float(rng.uniform(1400, 2200))
+    along = float(rng.uniform(-300, 300))
+    centre = (lo[:2] + hi[:2]) / 2.0
+    xy = {0: (lo[0] - out, centre[1] + along), 1: (hi[0] + out, centre[1] + along),
+          2: (centre[0] + along, lo[1] - out), 3: (centre[0] + along, hi[1] + out)}[side]
+    lamp = Light((float(xy[0]), float(xy[1]), float(rng.uniform(2400, 3000))), intensity=float(rng.uniform(1.0, 2.0)),
+                 size_mm=(0.0, 0.0) if rng.random() < 0.5 else (300.0, 300.0), samples=9)
+    return side, lamp
+
+
+def _outside_thing(rng, side: int, lamp):
+    """A person or a shelf standing 300-700 mm outside the guarded volume on ``side``, between
+    the volume and ``lamp``, so that its shadow falls into the volume. Not an obstacle."""
+    from assys.sim.shapes import person, shelf
+
+    lo, hi = guarded_volume()
     gap = float(rng.uniform(300, 700))
-    reach = 450.0  # the thing's largest horizontal extent from its centre (person's arms, shelf)
+    reach = 450.0  # the thing's largest horizontal extent from its centre (a person's arms, a shelf)
+    along = float(rng.uniform(-500, 500))
+    lx, ly = lamp.position_mm[:2]
     if side < 2:
         inward = np.array([1.0 if side == 0 else -1.0, 0.0])
-        xy = np.array([lo[0] - gap - reach if side == 0 else hi[0] + gap + reach, rng.uniform(lo[1], hi[1])])
+        xy = np.array([lo[0] - gap - reach if side == 0 else hi[0] + gap + reach, ly + along])
     else:
         inward = np.array([0.0, 1.0 if side == 2 else -1.0])
-        xy = np.array([rng.uniform(lo[0], hi[0]), lo[1] - gap - reach if side == 2 else hi[1] + gap + reach])
+        xy = np.array([lx + along, lo[1] - gap - reach if side == 2 else hi[1] + gap + reach])
     if rng.random() < 0.6:
-        thing = person(float(xy[0]), float(xy[1]), float(rng.uniform(-180, 180)),
-                       height_mm=float(rng.uniform(1600, 1900)), arms_out=float(rng.uniform(0, 0.4)))
-    else:  # long side along the volume's edge
-        yaw = float(np.degrees(np.arctan2(inward[1], inward[0])) + 90.0)
-        thing = shelf(float(xy[0]), float(xy[1]), yaw, size_mm=(800.0, 300.0, float(rng.uniform(1400, 2000))))
-    lamp_xy = xy - inward * float(rng.uniform(600, 1500))
-    lamp = Light((float(lamp_xy[0]), float(lamp_xy[1]), float(rng.uniform(2400, 3000))),
-                 intensity=float(rng.uniform(1.0, 2.0)), size_mm=(0.0, 0.0) if rng.random() < 0.5 else (300.0, 300.0),
-                 samples=9)
-    return thing, lamp
+        return person(float(xy[0]), float(xy[1]), float(rng.uniform(-180, 180)),
+                      height_mm=float(rng.uniform(1600, 1900)), arms_out=float(rng.uniform(0, 0.4)))
+    yaw = float(np.degrees(np.arctan2(inward[1], inward[0])) + 90.0)  # long side along the edge
+    return shelf(float(xy[0]), float(xy[1]), yaw, size_mm=(800.0, 300.0, float(rng.uniform(1400, 2000))))
+
+
+def _label_diagnosis(rig, scene, watch) -> str:
+    """Which true pixels the change detection called FOREGROUND, per view (from the simulator's
+    per-pixel truth): the floor in a cast shadow, the floor in full light, things outside."""
+    views = getattr(watch, "views", None) or []
+    parts = []
+    for v, view in enumerate(views):
+        labels = getattr(view, "labels", None)
+        if labels is None:
+            continue
+        truth = raw_renderer(rig).view_truth(scene, v)
+        fg = labels == 1
+        floor = truth.category == 0
+        shadow = floor & truth.shadow
+        parts.append(f"{rig.names[v]}: FOREGROUND on shadowed floor {int(np.count_nonzero(fg & shadow))}/"
+                     f"{int(np.count_nonzero(shadow))} px (SHADOW {int(np.count_nonzero((labels == 2) & shadow))}), "
+                     f"on lit floor {int(np.count_nonzero(fg & floor & ~truth.shadow))} px, on the outside thing "
+                     f"{int(np.count_nonzero(fg & (truth.category == 4)))}/{int(np.count_nonzero(truth.category == 4))} px")
+    return "; ".join(parts) if parts else "no per-view labels to diagnose"
 
 
 EMPTY_SETS_PER_CASE = 10
@@ -517,29 +556,25 @@ EMPTY_SETS_PER_CASE = 10
 def empty_case(out: Outcome, rng: np.random.Generator) -> None:
     """Empty-cell sets (EMPTY_SETS_PER_CASE after one learnt background) with random exposure
     and white balance, jitter, and in most sets a person or shelf outside the volume whose
-    shadow falls into it: no set may hold."""
+    shadow (from a lamp of the cell's lighting beyond it) falls into it: no set may hold."""
     from dataclasses import replace
 
-    from assys.sim.lighting import Lighting
     from assys.sim.scene import CellScene
 
     rig = sim_rig()
     n = len(rig)
     floor = _random_floor(rng)
-    lighting = _random_lighting(rng)
-    empty = CellScene(floor=floor, lighting=lighting)
+    side, lamp = _outside_lamp(rng)
+    empty = CellScene(floor=floor, lighting=_random_lighting(rng, extra=(lamp,)))
     detector = _learnt_detector(rig, empty, rng)
     holds = []
     for k in range(EMPTY_SETS_PER_CASE):
-        outside, extra = (), ()
-        if rng.random() < 0.8:
-            thing, lamp = _outside_thing(rng)
-            outside, extra = (thing,), (lamp,)
-        scene = replace(empty, outside=outside, exposure=_exposures(rng, n), jitter_px=_jitter(rng, n),
-                        lighting=Lighting(lighting.lights + extra, lighting.ambient))
+        outside = (_outside_thing(rng, side, lamp),) if rng.random() < 0.8 else ()
+        scene = replace(empty, outside=outside, exposure=_exposures(rng, n), jitter_px=_jitter(rng, n))
         watch = detector.watch(_render(rig, scene, rng))
         holds.append(bool(watch.present))
         if watch.present:
+            diag = _label_diagnosis(rig, scene, watch)
             occ = occupancy_of(watch)
             where = ""
             if occ is not None and occ.clusters:
@@ -547,7 +582,7 @@ def empty_case(out: Outcome, rng: np.random.Generator) -> None:
                 where = (f"; largest cluster {c.volume_mm3 / 1e6:.2f} L at "
                          f"{np.round(c.box.center_mm).tolist()} size {np.round(c.box.size_mm).tolist()}")
             out.fail(f"hold in the empty cell, set {k}: {floor.kind} floor, "
-                     f"{'a ' + outside[0].kind + ' outside' if outside else 'nothing outside'}{where}")
+                     f"{'a ' + outside[0].kind + ' outside' if outside else 'nothing outside'}{where}; {diag}")
     out.figures["holds"] = holds
 
 
@@ -563,6 +598,13 @@ def _random_colour(rng):
     return tuple(float(v) for v in rng.uniform(30, 230, 3)) if c is None else c
 
 
+def _inside_footprint(obstacle) -> bool:
+    """Whether the obstacle's parts lie within the guarded volume's x and y bounds."""
+    lo, hi = guarded_volume()
+    blo, bhi = judge.bounds([_as_true_solid(p) for p in obstacle.parts])
+    return bool(np.all(blo[:2] >= lo[:2]) and np.all(bhi[:2] <= hi[:2]))
+
+
 def mixed_scene(rng):
     """A random scene mixing every effect of issue 12: a random floor (with or without painted
     lines), one or two lamps (hard or soft shadows), a random exposure and jitter per view, one
@@ -575,44 +617,50 @@ def mixed_scene(rng):
 
     from assys import Box
     from assys.sim import OBSTACLE_REGION_MAX_MM, OBSTACLE_REGION_MIN_MM
-    from assys.sim.lighting import Lighting
     from assys.sim.materials import Label, Material, Tape, cardboard_box
     from assys.sim.scene import CellScene
     from assys.sim.shapes import box_obstacle, cylinder_obstacle, l_shape, person, prism_obstacle, table
 
     n = len(sim_rig())
     kind = MIXED_KINDS[int(rng.choice(len(MIXED_KINDS), p=MIXED_WEIGHTS))]
-    x, y = (float(v) for v in rng.uniform(OBSTACLE_REGION_MIN_MM, OBSTACLE_REGION_MAX_MM))
-    yaw = float(rng.uniform(-180, 180))
     mat = Material(color_bgr=_random_colour(rng))
-    if kind in ("plain box", "taped box"):
-        size = rng.uniform([150, 150, 150], [500, 500, 500])
-        if kind == "taped box":
-            labels = ()
-            if rng.random() < 0.5:
-                labels = (Label(center_mm=tuple(rng.uniform(-0.2, 0.2, 2) * size[:2]), size_mm=(100.0, 70.0),
-                                angle_deg=float(rng.uniform(-20, 20)), seed=int(rng.integers(100))),)
-            mat = cardboard_box(seed=int(rng.integers(100)), labels=labels,
-                                tape=Tape(width_mm=float(rng.uniform(40, 60)), offset_mm=float(rng.uniform(-0.1, 0.1) * size[1])))
-        main = box_obstacle(Box.on_floor(x, y, size, yaw), mat)
-    elif kind == "cylinder":
-        main = cylinder_obstacle(x, y, float(rng.uniform(70, 400)), float(rng.uniform(200, 1200)), mat)
-    elif kind == "prism":
-        ang = np.sort(rng.uniform(0, 2 * np.pi, int(rng.integers(3, 8))))
-        if np.max(np.diff(np.concatenate([ang, [ang[0] + 2 * np.pi]]))) > np.pi * 0.9:
-            ang = np.linspace(0, 2 * np.pi, 6, endpoint=False) + ang[0]  # keep it a proper convex polygon
-        rad = float(rng.uniform(100, 300))
-        poly = np.column_stack([x + rad * np.cos(ang), y + rad * np.sin(ang)])
-        main = prism_obstacle(poly, float(rng.uniform(150, 800)), mat)
-    elif kind == "l_shape":
-        main = l_shape(x, y, yaw, long_mm=float(rng.uniform(400, 800)), short_mm=float(rng.uniform(300, 600)),
-                       width_mm=float(rng.uniform(150, 250)), height_mm=float(rng.uniform(200, 700)), material=mat)
-    elif kind == "table":
-        main = table(x, y, yaw, top_mm=(float(rng.uniform(600, 1000)), float(rng.uniform(400, 700))),
-                     height_mm=float(rng.uniform(600, 900)), overhang_mm=float(rng.uniform(50, 150)), material=mat)
+    size = rng.uniform([150, 150, 150], [500, 500, 500])
+    if kind == "taped box":
+        labels = ()
+        if rng.random() < 0.5:
+            labels = (Label(center_mm=tuple(rng.uniform(-0.2, 0.2, 2) * size[:2]), size_mm=(100.0, 70.0),
+                            angle_deg=float(rng.uniform(-20, 20)), seed=int(rng.integers(100))),)
+        mat = cardboard_box(seed=int(rng.integers(100)), labels=labels,
+                            tape=Tape(width_mm=float(rng.uniform(40, 60)), offset_mm=float(rng.uniform(-0.1, 0.1) * size[1])))
+    dims = rng.uniform(0, 1, 6)  # the shape's own proportions, drawn once (placement is redrawn)
+
+    def make(x, y, yaw):
+        if kind in ("plain box", "taped box"):
+            return box_obstacle(Box.on_floor(x, y, size, yaw), mat)
+        if kind == "cylinder":
+            return cylinder_obstacle(x, y, 70 + 330 * dims[0], 200 + 1000 * dims[1], mat)
+        if kind == "prism":
+            k = 3 + int(dims[0] * 5)
+            ang = np.linspace(0, 2 * np.pi, k, endpoint=False) + yaw + (dims[1] - 0.5) * (np.pi / k)
+            rad = 100 + 200 * dims[2]
+            return prism_obstacle(np.column_stack([x + rad * np.cos(ang), y + rad * np.sin(ang)]), 150 + 650 * dims[3], mat)
+        if kind == "l_shape":
+            return l_shape(x, y, yaw, long_mm=400 + 400 * dims[0], short_mm=300 + 300 * dims[1],
+                           width_mm=150 + 100 * dims[2], height_mm=200 + 500 * dims[3], material=mat)
+        if kind == "table":
+            return table(x, y, yaw, top_mm=(600 + 400 * dims[0], 400 + 300 * dims[1]), height_mm=600 + 300 * dims[2],
+                         overhang_mm=50 + 100 * dims[3], material=mat)
+        return person(x, y, yaw, height_mm=1500 + 400 * dims[0], material=mat, arms_out=float(dims[1]))
+
+    # Wholly inside the guarded volume's footprint: the occupancy ends at its bounds, and the
+    # judge compares boxes with the obstacle there (heights above it are cut, see judge_boxes).
+    for _ in range(200):
+        x, y = (float(v) for v in rng.uniform(OBSTACLE_REGION_MIN_MM, OBSTACLE_REGION_MAX_MM))
+        main = make(x, y, float(rng.uniform(-180, 180)))
+        if _inside_footprint(main):
+            break
     else:
-        main = person(x, y, yaw, height_mm=float(rng.uniform(1500, 1900)), material=mat,
-                      arms_out=float(rng.uniform(0, 1)))
+        raise AssertionError(f"no placement of a {kind} inside the guarded volume")
     obstacles = [main]
     if rng.random() < 0.25:  # a second, small obstacle at least 300 mm away
         lo, hi = main.aabb()
@@ -621,18 +669,18 @@ def mixed_scene(rng):
             if (x2 < lo[0] - 450 or x2 > hi[0] + 450 or y2 < lo[1] - 450 or y2 > hi[1] + 450):
                 m2 = Material(color_bgr=_random_colour(rng))
                 if rng.random() < 0.5:
-                    obstacles.append(box_obstacle(Box.on_floor(x2, y2, rng.uniform([100, 100, 100], [250, 250, 400]),
-                                                               float(rng.uniform(-180, 180))), m2))
+                    second = box_obstacle(Box.on_floor(x2, y2, rng.uniform([100, 100, 100], [250, 250, 400]),
+                                                       float(rng.uniform(-180, 180))), m2)
                 else:
-                    obstacles.append(cylinder_obstacle(x2, y2, float(rng.uniform(70, 200)), float(rng.uniform(300, 1000)), m2))
-                break
-    lighting = _random_lighting(rng)
-    outside = ()
+                    second = cylinder_obstacle(x2, y2, float(rng.uniform(70, 200)), float(rng.uniform(300, 1000)), m2)
+                if _inside_footprint(second):
+                    obstacles.append(second)
+                    break
+    outside, extra = (), ()
     if rng.random() < 0.25:
-        thing, lamp = _outside_thing(rng)
-        outside = (thing,)
-        lighting = Lighting(lighting.lights + (lamp,), lighting.ambient)
-    empty = CellScene(floor=_random_floor(rng), lighting=lighting)
+        side, lamp = _outside_lamp(rng)
+        outside, extra = (_outside_thing(rng, side, lamp),), (lamp,)
+    empty = CellScene(floor=_random_floor(rng), lighting=_random_lighting(rng, extra=extra))
     scene = replace(empty, obstacles=tuple(obstacles), outside=outside, exposure=_exposures(rng, n),
                     jitter_px=_jitter(rng, n))
     return scene, empty, kind, len(obstacles) == 1

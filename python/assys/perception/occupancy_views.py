@@ -24,6 +24,7 @@ which mm range), so a test, or a script that marks something, can find a world p
 
 from __future__ import annotations
 
+import threading
 import weakref
 from dataclasses import dataclass
 from typing import Dict, Optional, Sequence, Tuple
@@ -392,6 +393,31 @@ def draw_labels(img: np.ndarray, labels: Optional[np.ndarray], alpha: float = 0.
             _blend(img, m, COLOURS[key], alpha)
 
 
+_CENTRES: list = []  # the last few (grid, state, origin, voxel, count, centres): one set's views share them
+_CENTRES_LOCK = threading.Lock()
+
+
+def _centres(g: np.ndarray, state: int, origin: np.ndarray, voxel: float, max_points: int) -> np.ndarray:
+    """Centres (N, 3), mm, of the voxels of ``g`` in ``state`` (a regular subset above ``max_points``).
+
+    The cameras of one set draw the same grid: the centres are kept for the last few grids (the
+    grid object itself is held, and its count of voxels in ``state`` must still match)."""
+    count = int(np.count_nonzero(g == state))
+    key = (state, tuple(origin.tolist()), voxel, max_points, count)
+    with _CENTRES_LOCK:
+        for grid, k, centres in _CENTRES:
+            if grid is g and k == key:
+                return centres
+    idx = np.argwhere(g == state) if count else np.zeros((0, 3), np.int64)
+    if len(idx) > max_points:
+        idx = idx[:: int(np.ceil(len(idx) / max_points))]
+    centres = origin + (idx + 0.5) * voxel
+    with _CENTRES_LOCK:
+        _CENTRES.insert(0, (g, key, centres))
+        del _CENTRES[6:]
+    return centres
+
+
 def draw_voxels_over(img: np.ndarray, camera, grid, origin_mm, voxel_mm, boxes: Sequence = (), *, counts=None,
                      states=(OCCUPIED,), alpha: float = 0.45, max_points: int = 200000) -> int:
     """Project the centres of the voxels in ``states`` into ``camera``'s picture, in place.
@@ -424,26 +450,23 @@ def draw_voxels_over(img: np.ndarray, camera, grid, origin_mm, voxel_mm, boxes: 
                          f"{camera.image_size[0]}x{camera.image_size[1]}")
     inside_total = 0
     for state in states:
-        idx = np.argwhere(g == state)
-        if len(idx) == 0:
+        centres = _centres(g, state, origin, voxel, max_points)
+        if len(centres) == 0:
             continue
-        if len(idx) > max_points:
-            idx = idx[:: int(np.ceil(len(idx) / max_points))]
-        centres = origin + (idx + 0.5) * voxel
         uv = np.asarray(camera.project(centres), float).reshape(-1, 2)
-        ok = np.all(np.isfinite(uv), axis=1)
-        uv, centres = uv[ok], centres[ok]
-        px = np.floor(uv).astype(np.int64)
-        inside = (px[:, 0] >= 0) & (px[:, 0] < w) & (px[:, 1] >= 0) & (px[:, 1] < h)
-        if not inside.any():
+        u, v = uv[:, 0], uv[:, 1]
+        inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)  # NaN (behind the lens) compares False
+        n_inside = int(np.count_nonzero(inside))
+        if not n_inside:
             continue
-        px, centres = px[inside], centres[inside]
-        inside_total += len(px)
+        inside_total += n_inside
+        px = uv[inside].astype(np.int32)  # >= 0 here: truncation = floor
         mask = np.zeros((h, w), np.uint8)
         mask[px[:, 1], px[:, 0]] = 255
         # A voxel covers about voxel_mm * f / depth pixels; grow the dots to that (depth of the
-        # voxels' mean: the dots are a reading aid, the outline below is the extent).
-        depth = float(np.linalg.norm(centres.mean(axis=0) - np.asarray(camera.center_world, float)))
+        # voxels' mid-range: the dots are a reading aid, the outline below is the extent).
+        mid = 0.5 * (centres[0] + centres[-1])
+        depth = float(np.linalg.norm(mid - np.asarray(camera.center_world, float)))
         f = float(np.asarray(camera.K)[0, 0]) if hasattr(camera, "K") else 500.0
         r = int(np.clip(round(0.5 * voxel * f / max(1.0, depth)), 1, 15))
         mask = cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))

@@ -529,14 +529,19 @@ void OccupancyGrid::update(const std::vector<cv::Mat>& labels, const std::vector
       narrowCopy(wide.data(), wide.size(), d2_8[i].data());
       dists8[i] = d2_8[i].data();
     }
+    // The camera that proved the previous voxel free is tried first: neighbours are usually
+    // proven by the same view (halves the tests inside another view's silhouette cone).
+    size_t lead = 0;
     auto testVoxels = [&](const auto& dist_of, int64_t base, int iz0, int iz1) {
       for (int iz = iz0; iz < iz1; ++iz) {
         const int64_t v = base + iz;
         if (st[v] != kOccupied) continue;
-        for (size_t c = 0; c < n_cams; ++c) {
+        for (size_t k = 0; k < n_cams; ++k) {
+          const size_t c = lead + k < n_cams ? lead + k : lead + k - n_cams;
           const uint32_t e = tabs[c][v];
           if (e != kNotInView && uint32_t(dist_of[c][e >> pshift[c]]) > ((e & mask[c]) << tshift[c])) {
             st[v] = kFree;
+            lead = c;
             break;
           }
         }
@@ -663,19 +668,20 @@ void OccupancyGrid::update(const std::vector<cv::Mat>& labels, const std::vector
     cl.index_min = cl.index_min.cwiseMin(Eigen::Vector3i(ix, iy, run.z0));
     cl.index_max = cl.index_max.cwiseMax(Eigen::Vector3i(ix, iy, run.z1));
     cl.seen |= run.seen;
-    // Adjacent ROBOT / BLIND voxels: scan only columns that hold any.
-    if (!(cl.touches_robot && cl.touches_blind)) {
-      for (int jx = std::max(0, ix - 1); jx <= std::min(nx - 1, ix + 1); ++jx)
-        for (int jy = std::max(0, iy - 1); jy <= std::min(ny - 1, iy + 1); ++jy) {
-          const int64_t ncol = int64_t(jx) * ny + jy;
-          if (!robot_columns[ncol] && !blind_columns_[ncol]) continue;
-          const uint8_t* st = state.data() + ncol * nz;
-          for (int iz = std::max(0, run.z0 - 1); iz <= std::min(nz - 1, run.z1 + 1); ++iz) {
-            cl.touches_robot |= st[iz] == kRobot;
-            cl.touches_blind |= st[iz] == kBlind;
-          }
+    // Adjacent ROBOT / BLIND voxels: scan only columns that hold any, and only for a flag the
+    // cluster does not have yet.
+    for (int jx = std::max(0, ix - 1); jx <= std::min(nx - 1, ix + 1); ++jx)
+      for (int jy = std::max(0, iy - 1); jy <= std::min(ny - 1, iy + 1); ++jy) {
+        const int64_t ncol = int64_t(jx) * ny + jy;
+        const bool want_robot = !cl.touches_robot && robot_columns[ncol];
+        const bool want_blind = !cl.touches_blind && blind_columns_[ncol];
+        if (!want_robot && !want_blind) continue;
+        const uint8_t* st = state.data() + ncol * nz;
+        for (int iz = std::max(0, run.z0 - 1); iz <= std::min(nz - 1, run.z1 + 1); ++iz) {
+          cl.touches_robot |= st[iz] == kRobot;
+          cl.touches_blind |= st[iz] == kBlind;
         }
-    }
+      }
   }
   // Footprint rows: per cluster and ix, the lowest and highest iy.
   std::vector<std::vector<std::pair<int, int>>> rows(clusters.size());

@@ -273,3 +273,28 @@ def test_assys_coverage_writes_the_map_and_prints_the_bands(tmp_path, capsys, ca
         assert row.split()[-1] == f"{100 * b.fraction_below_two:.1f}%"
     assert bands[0].fraction_below_two < bands[-2].fraction_below_two  # blind towards the ceiling
     assert np.count_nonzero(np.all(img == COLOURS["cov0"], axis=2)) > 1000
+
+
+def test_the_camera_overlay_flags_shadows_and_projects_the_occupied_voxels(cams):
+    from types import SimpleNamespace
+
+    from assys.perception.overlay import draw_view
+
+    cam = cams[0]
+    w, h = cam.image_size
+    labels = np.zeros((h, w), np.uint8)
+    labels[50:90, 60:120] = 2  # SHADOW
+    grid = np.zeros(SHAPE, np.uint8)
+    point = np.array([1110.0, 430.0, 250.0])
+    grid[_index(point)] = 1
+    occupancy = SimpleNamespace(grid=grid, origin_mm=ORIGIN, voxel_mm=VOXEL, clusters=[])
+    view = SimpleNamespace(labels=labels, blobs=[], top_face=None)
+    watch = SimpleNamespace(ready=True, views=[view], occupancy=occupancy)
+    frame = np.full((h, w, 3), 100, np.uint8)
+    plain = draw_view(frame, cams, 0, SimpleNamespace(ready=True, views=[SimpleNamespace(blobs=[], top_face=None)]))
+    drawn = draw_view(frame, cams, 0, watch)
+    assert np.all(plain[70, 90] == 100)
+    assert drawn[70, 90, 0] > 150 and drawn[70, 90, 2] < 100  # cyan tint (BGR: blue and green up, red down)
+    u, v = cam.project(point[None])[0]
+    assert drawn[int(v), int(u), 2] > 120 and np.all(plain[int(v), int(u)] == 100)
+    assert np.all(drawn[300, 400] == plain[300, 400])  # elsewhere nothing changes

@@ -303,3 +303,21 @@ def test_gallery_writes_one_panel_per_effect(tmp_path):
     rows = -(-panels // 4)
     assert img.shape == (rows * 120, 4 * 160, 3)
     assert main([str(out), "--view", "5"]) == 2
+
+
+def test_frames_of_one_cell_reuse_solid_shadows_without_visible_change(rig):
+    """A renderer that drew other frames of the cell first (shadow visibility on solids kept)
+    gives the picture a fresh renderer gives, but for a pixel band along shadow edges on solids."""
+    lamp = Lighting((Light((1900.0, 0.0, 2800.0)),), ambient=0.8)
+    cell = CellScene(obstacle=Box.on_floor(800, 0, (300, 300, 300), 0.0), obstacle_material=flat((200, 200, 200)),
+                     obstacles=(cylinder_obstacle(1200, 0, 70, 1500, flat((90, 90, 90))),), lighting=lamp)
+    rng = np.random.default_rng(3)
+    first, second = with_frame_effects(cell, rng), with_frame_effects(cell, rng)
+    warm = Renderer(rig.cameras, CLEAN, seed=1)
+    warm.render_all(first)
+    fresh = Renderer(rig.cameras, CLEAN, seed=1)
+    for v in range(3):
+        a = warm.render(second, v).astype(int)
+        b = fresh.render(second, v).astype(int)
+        d = np.abs(a - b).max(axis=2)
+        assert (d > 2).mean() < 0.002

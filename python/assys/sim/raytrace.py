@@ -154,7 +154,7 @@ def shade(items: list[Item], origin: np.ndarray, dirs: np.ndarray, t: np.ndarray
     With it, the model of :mod:`assys.sim.lighting`; shadows on solids come from one shadow
     ray per light (to a point light, or to the centre of an area light: shadows cast onto
     solids are hard, those on the floor are soft). ``visibility`` (N, n_lights) skips the
-    shadow rays (pass 2 of the renderer reuses its pixel's)."""
+    shadow rays where it is finite (pass 2 of the renderer reuses its pixel's; NaN = cast)."""
     n = len(dirs)
     out = np.zeros((n, 3), np.float32)
     n_lights = 0 if lighting is None or not lighting.lights else len(lighting.lights)
@@ -180,13 +180,12 @@ def shade(items: list[Item], origin: np.ndarray, dirs: np.ndarray, t: np.ndarray
         for k, light in enumerate(lighting.lights):
             direct = lighting.direct(k, pts, normals)
             lit = direct > 0
-            if visibility is not None:
-                vis = visibility[hit, k]
-            else:
-                vis = np.ones(len(hit))
-                if lit.any():
-                    vis[lit] = _visibility(items, pts[lit], normals[lit], own[lit],
-                                           np.array(light.position_mm)[None, :])
+            vis = np.ones(len(hit)) if visibility is None else visibility[hit, k].astype(float)
+            need = lit & ~np.isfinite(vis) if visibility is not None else lit  # NaN: not known, cast
+            if need.any():
+                vis[need] = _visibility(items, pts[need], normals[need], own[need],
+                                        np.array(light.position_mm)[None, :])
+            vis[~np.isfinite(vis)] = 1.0
             vis_out[hit, k] = vis
             e += direct * vis
         e /= lighting.reference

@@ -295,9 +295,14 @@ class Renderer:
         return img
 
     def _scene_state(self, scene: CellScene):
-        """Per-scene work shared by the views: compiled items and the floor shadows."""
-        st = self._rt.scene_state
-        if st is not None and st[0] is scene:
+        """Per-scene work shared by the views and by frames of the same cell: compiled items and
+        the floor shadows. Keyed by the identity of the scene's content (``dataclasses.replace``
+        keeps it, so :func:`with_frame_effects` frames of one cell reuse it)."""
+        content = (scene.obstacle, scene.obstacle_color_bgr, scene.obstacle_material, scene.obstacles, scene.clutter,
+                   scene.occluders, scene.outside, scene.arm, scene.floor, scene.lighting)
+        key = tuple(id(c) for c in content)
+        st = self._rt.scene_states.get(key)
+        if st is not None:
             return st[1]
         from .floors import Floor
         from .lighting import floor_shadow
@@ -311,8 +316,10 @@ class Renderer:
         if scene.lighting is not None and scene.lighting.lights:
             hulls = hulls_for_shadows(items)
             shadows = [floor_shadow(light, hulls, wf.extent) for light in scene.lighting.lights]
-        state = (items, objects, wf, shadows)
-        self._rt.scene_state = (scene, state)
+        state = (items, objects, wf, shadows, {})  # {} : per-view shadow visibility on solids
+        if len(self._rt.scene_states) >= 4:
+            self._rt.scene_states.pop(next(iter(self._rt.scene_states)))
+        self._rt.scene_states[key] = (content, state)  # holding the content keeps its ids unique
         return state
 
     def _floor_light(self, index: int, lighting, shadows, hits: np.ndarray):
@@ -392,7 +399,7 @@ class Renderer:
         cam = self.cameras[index]
         w, h = cam.image_size
         g = self._geometry(index)
-        items, _objects, wf, shadows = self._scene_state(scene)
+        items, _objects, wf, shadows, vis_maps = self._scene_state(scene)
         du, dv = scene.jitter_for(index)
         if abs(du) > 0.5 + 1e-9 or abs(dv) > 0.5 + 1e-9:
             raise ValueError(f"jitter_px must be sub-pixel (|du|, |dv| <= 0.5), got ({du}, {dv}) for view {index}")
@@ -417,8 +424,24 @@ class Renderer:
             if jittered:
                 rays = rays + du * g.ru.reshape(-1, 3)[solid] + dv * g.rv.reshape(-1, 3)[solid]
             rays = rays.astype(np.float64)
+            # Shadows on solids: one shadow ray per lamp and pixel, kept per view for further frames
+            # of the same cell (they differ by exposure and a sub-pixel jitter only: a shadow edge
+            # on a solid may then sit up to a pixel off; pixels new to a solid are cast afresh).
+            n_lights = len(lighting.lights) if lighting is not None and lighting.lights else 0
+            known = None
+            if n_lights:
+                vis_map = vis_maps.get(index)
+                if vis_map is None:
+                    vis_map = np.full((h * w, n_lights), np.nan, np.float32)
+                    vis_maps[index] = vis_map
+                known = np.full((len(solid), n_lights), np.nan, np.float32)
+                same = i_buf.ravel()[solid] == vis_map_owner(vis_maps, index, h * w)[solid]
+                known[same] = vis_map[solid[same]]
             col, vis = shade(items, g.origin, rays, t_buf.ravel()[solid], i_buf.ravel()[solid], f_buf.ravel()[solid],
-                             lighting, fmean)
+                             lighting, fmean, visibility=known)
+            if n_lights:
+                vis_map[solid] = vis
+                vis_map_owner(vis_maps, index, h * w)[solid] = i_buf.ravel()[solid]
             floor_at_solid = flat[solid].copy()
             flat[solid] = col
             pos = np.full(h * w, -1, np.int64)
@@ -486,7 +509,7 @@ class Renderer:
         from .raytrace import ARM, CATEGORY_NAMES, FLOOR
 
         _t, i_buf, _f, _r = self._cast_view(scene, index, (0.0, 0.0))
-        items, objects, wf, shadows = self._scene_state(scene)
+        items, objects, wf, shadows, _vis = self._scene_state(scene)
         cats = np.array([it.category for it in items] + [FLOOR], np.uint8)
         objs = np.array([it.object_index for it in items] + [-1], np.int32)
         category = cats[i_buf]  # i_buf == -1 picks the appended FLOOR entry
@@ -560,7 +583,7 @@ class _RayTracerCache:
         self.floors: dict = {}
         self.floor_images: dict = {}
         self.floor_direct: dict = {}
-        self.scene_state = None
+        self.scene_states: dict = {}
         self.extent = None
 
 
@@ -640,6 +663,14 @@ def _projected_rect(cam: Camera, lo: np.ndarray, hi: np.ndarray, w: int, h: int)
     if x1 <= x0 or y1 <= y0:
         return None
     return (x0, x1, y0, y1)
+
+
+def vis_map_owner(vis_maps: dict, index: int, n: int) -> np.ndarray:
+    """Which item each pixel's cached shadow visibility belongs to (-1: none yet)."""
+    key = ("owner", index)
+    if key not in vis_maps:
+        vis_maps[key] = np.full(n, -1, np.int32)
+    return vis_maps[key]
 
 
 def _line_rect(cam: Camera, line, w: int, h: int):

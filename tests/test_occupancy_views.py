@@ -298,3 +298,20 @@ def test_the_camera_overlay_flags_shadows_and_projects_the_occupied_voxels(cams)
     u, v = cam.project(point[None])[0]
     assert drawn[int(v), int(u), 2] > 120 and np.all(plain[int(v), int(u)] == 100)
     assert np.all(drawn[300, 400] == plain[300, 400])  # elsewhere nothing changes
+
+
+def test_hidden_voxels_are_drawn_apart_from_seen_ones_over_the_image(cams):
+    cam = cams[0]
+    w, h = cam.image_size
+    grid = np.zeros(SHAPE, np.uint8)
+    evidence = np.zeros(SHAPE, np.uint8)
+    seen, hidden = np.array([710.0, 10.0, 510.0]), np.array([1310.0, -490.0, 110.0])
+    grid[_index(seen)] = grid[_index(hidden)] = 1
+    evidence[_index(seen)] = 3
+    img = np.zeros((h, w, 3), np.uint8)
+    draw_voxels_over(img, cam, grid, ORIGIN, VOXEL, evidence=evidence, alpha=1.0)
+    for point, key in ((seen, "occupied"), (hidden, "hidden")):
+        u, v = cam.project(point[None])[0]
+        assert _colour_at(img, (u, v)) == COLOURS[key]
+    with pytest.raises(ValueError, match="evidence"):
+        draw_voxels_over(img, cam, grid, ORIGIN, VOXEL, evidence=evidence[:, :, :5])

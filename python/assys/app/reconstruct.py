@@ -71,7 +71,7 @@ def write_occupancy_pictures(out: Path, frames, rig, detector, watch, result, tr
         written.append(path)
         labels = list(getattr(watch, "labels", None) or [None] * len(frames))
         over = occupancy_over_views(frames, rig.cameras, occ.grid, occ.origin_mm, occ.voxel_mm, obstacles,
-                                    labels=labels)
+                                    labels=labels, evidence=occ.evidence)
         path = out / "occupancy_views.png"
         cv2.imwrite(str(path), over)
         written.append(path)

@@ -393,37 +393,47 @@ def draw_labels(img: np.ndarray, labels: Optional[np.ndarray], alpha: float = 0.
             _blend(img, m, COLOURS[key], alpha)
 
 
-_CENTRES: list = []  # the last few (grid, state, origin, voxel, count, centres): one set's views share them
+_CENTRES: list = []  # the last few (grid, evidence, key, centres): one set's views share them
 _CENTRES_LOCK = threading.Lock()
 
 
-def _centres(g: np.ndarray, state: int, origin: np.ndarray, voxel: float, max_points: int) -> np.ndarray:
-    """Centres (N, 3), mm, of the voxels of ``g`` in ``state`` (a regular subset above ``max_points``).
+def _centres(g: np.ndarray, kind: str, origin: np.ndarray, voxel: float, max_points: int,
+             ev: Optional[np.ndarray] = None) -> np.ndarray:
+    """Centres (N, 3), mm, of the voxels of one kind (a regular subset above ``max_points``).
 
-    The cameras of one set draw the same grid: the centres are kept for the last few grids (the
-    grid object itself is held, and its count of voxels in ``state`` must still match)."""
-    count = int(np.count_nonzero(g == state))
-    key = (state, tuple(origin.tolist()), voxel, max_points, count)
+    ``kind``: ``"occupied"`` (all OCCUPIED, or with ``ev`` those a camera sees as foreground),
+    ``"hidden"`` (OCCUPIED with ``ev`` 0), ``"robot"``, ``"blind"``. The cameras of one set draw
+    the same grid: the centres are kept for the last few grids (the grid object itself is held,
+    and its count of voxels of that kind must still match)."""
+    if kind == "occupied":
+        select = (g == OCCUPIED) if ev is None else (g == OCCUPIED) & (ev > 0)
+    elif kind == "hidden":
+        select = (g == OCCUPIED) & (ev == 0)
+    else:
+        select = g == (ROBOT if kind == "robot" else BLIND)
+    count = int(np.count_nonzero(select))
+    key = (kind, tuple(origin.tolist()), voxel, max_points, count)
     with _CENTRES_LOCK:
-        for grid, k, centres in _CENTRES:
-            if grid is g and k == key:
+        for grid, evidence, k, centres in _CENTRES:
+            if grid is g and evidence is ev and k == key:
                 return centres
-    idx = np.argwhere(g == state) if count else np.zeros((0, 3), np.int64)
+    idx = np.argwhere(select) if count else np.zeros((0, 3), np.int64)
     if len(idx) > max_points:
         idx = idx[:: int(np.ceil(len(idx) / max_points))]
     centres = origin + (idx + 0.5) * voxel
     with _CENTRES_LOCK:
-        _CENTRES.insert(0, (g, key, centres))
+        _CENTRES.insert(0, (g, ev, key, centres))
         del _CENTRES[6:]
     return centres
 
 
 def draw_voxels_over(img: np.ndarray, camera, grid, origin_mm, voxel_mm, boxes: Sequence = (), *, counts=None,
-                     states=(OCCUPIED,), alpha: float = 0.45, max_points: int = 200000) -> int:
+                     states=(OCCUPIED,), evidence=None, alpha: float = 0.45, max_points: int = 200000) -> int:
     """Project the centres of the voxels in ``states`` into ``camera``'s picture, in place.
 
     Every voxel centre becomes a disc of about the voxel's projected size, blended over the image
-    (red for OCCUPIED, blue for ROBOT); the outline of the covered region is drawn solid so the
+    (red for OCCUPIED, orange for OCCUPIED that no camera sees as foreground when ``evidence`` is
+    given, i.e. occupied only because hidden, blue for ROBOT); the outline of the covered region is drawn solid so the
     extent reads even where the blend is faint. Then the boxes' 12 edges (green; yellow where
     ``counts`` is False) through :func:`assys.perception.overlay.draw_box` (bent by the lens).
 
@@ -435,6 +445,8 @@ def draw_voxels_over(img: np.ndarray, camera, grid, origin_mm, voxel_mm, boxes: 
     boxes : sequence of Box or clusters with ``.box``
     counts : sequence of bool, optional, one per box
     states : voxel states drawn
+    evidence : uint8 (nx, ny, nz), optional; cameras seeing FOREGROUND at each voxel (splits
+        OCCUPIED into seen and hidden)
     alpha : float, blend strength
     max_points : int, above this many voxels a regular subset is drawn (the outline stays)
 
@@ -448,9 +460,18 @@ def draw_voxels_over(img: np.ndarray, camera, grid, origin_mm, voxel_mm, boxes: 
     if (w, h) != tuple(camera.image_size):
         raise ValueError(f"image is {w}x{h} but {getattr(camera, 'name', 'the camera')} is "
                          f"{camera.image_size[0]}x{camera.image_size[1]}")
-    inside_total = 0
+    ev = None if evidence is None else _grid(evidence, "evidence")
+    if ev is not None and ev.shape != g.shape:
+        raise ValueError(f"evidence must have the grid's shape {g.shape}, got {ev.shape}")
+    kinds = []
     for state in states:
-        centres = _centres(g, state, origin, voxel, max_points)
+        if state == OCCUPIED:
+            kinds += ["hidden", "occupied"] if ev is not None else ["occupied"]
+        else:
+            kinds.append("robot" if state == ROBOT else "blind")
+    inside_total = 0
+    for kind in kinds:
+        centres = _centres(g, kind, origin, voxel, max_points, ev)
         if len(centres) == 0:
             continue
         uv = np.asarray(camera.project(centres), float).reshape(-1, 2)
@@ -470,7 +491,7 @@ def draw_voxels_over(img: np.ndarray, camera, grid, origin_mm, voxel_mm, boxes: 
         f = float(np.asarray(camera.K)[0, 0]) if hasattr(camera, "K") else 500.0
         r = int(np.clip(round(0.5 * voxel * f / max(1.0, depth)), 1, 15))
         mask = cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
-        colour = COLOURS["occupied" if state == OCCUPIED else "robot" if state == ROBOT else "blind"]
+        colour = COLOURS[kind]
         _blend(img, mask, colour, alpha)
         contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         cv2.drawContours(img, contours, -1, colour, 1, cv2.LINE_AA)
@@ -482,7 +503,7 @@ def draw_voxels_over(img: np.ndarray, camera, grid, origin_mm, voxel_mm, boxes: 
 
 
 def occupancy_over_views(frames, cameras, grid, origin_mm, voxel_mm, boxes: Sequence = (), *, labels=None,
-                         counts=None, title: str = "") -> np.ndarray:
+                         counts=None, evidence=None, title: str = "") -> np.ndarray:
     """The camera images side by side, each with :func:`draw_labels` (shadows, unknown) and
     :func:`draw_voxels_over` (occupied and robot voxels, boxes), the camera's name and a legend.
 
@@ -490,7 +511,7 @@ def occupancy_over_views(frames, cameras, grid, origin_mm, voxel_mm, boxes: Sequ
     ----------
     frames : sequence of BGR (or grey) uint8 images, one per camera
     cameras : sequence of Camera, same order
-    grid, origin_mm, voxel_mm, boxes, counts : see :func:`draw_voxels_over`
+    grid, origin_mm, voxel_mm, boxes, counts, evidence : see :func:`draw_voxels_over`
     labels : sequence of uint8 (H, W) label images (or None entries), optional
     title : str, written on the first view
 
@@ -511,19 +532,23 @@ def occupancy_over_views(frames, cameras, grid, origin_mm, voxel_mm, boxes: Sequ
             img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
         if labels is not None:
             draw_labels(img, labels[v])
-        draw_voxels_over(img, cam, grid, origin_mm, voxel_mm, boxes, counts=counts, states=(OCCUPIED, ROBOT))
+        draw_voxels_over(img, cam, grid, origin_mm, voxel_mm, boxes, counts=counts, states=(OCCUPIED, ROBOT),
+                         evidence=evidence)
         name = getattr(cam, "name", None) or f"view {v + 1}"
         cv2.rectangle(img, (0, img.shape[0] - 26), (img.shape[1], img.shape[0]), (0, 0, 0), -1)
         _text(img, name, (8, img.shape[0] - 8), 0.55)
-        _legend_strip(img, labels is not None)
+        _legend_strip(img, labels is not None, evidence is not None)
         if v == 0 and title:
             _text(img, title, (8, 40), 0.45)
         out.append(img)
     return np.hstack(out)
 
 
-def _legend_strip(img, with_labels: bool) -> None:
-    entries = [(COLOURS["occupied"], "occupied voxel"), (COLOURS["robot"], "robot voxel"), (COLOURS["box"], "box")]
+def _legend_strip(img, with_labels: bool, with_hidden: bool = False) -> None:
+    entries = [(COLOURS["occupied"], "occupied voxel")]
+    if with_hidden:
+        entries.append((COLOURS["hidden"], "hidden (unseen)"))
+    entries += [(COLOURS["robot"], "robot voxel"), (COLOURS["box"], "box")]
     if with_labels:
         entries += [(COLOURS["shadow"], "shadow"), (COLOURS["unknown"], "unknown")]
     cv2.rectangle(img, (0, 0), (img.shape[1], 20), (0, 0, 0), -1)

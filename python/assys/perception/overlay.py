@@ -127,7 +127,8 @@ def draw_view(image, cameras, index: int, watch=None, reconstruction=None, box: 
         draw_labels(img, getattr(view, "labels", None), unknown=False)
         occupancy = getattr(watch, "occupancy", None)
         if occupancy is not None:
-            draw_voxels_over(img, cam, occupancy.grid, occupancy.origin_mm, occupancy.voxel_mm, states=(OCCUPIED,))
+            draw_voxels_over(img, cam, occupancy.grid, occupancy.origin_mm, occupancy.voxel_mm, states=(OCCUPIED,),
+                             evidence=getattr(occupancy, "evidence", None))
         for blob in view.blobs:
             _polyline(img, blob, YELLOW, closed=True)
         if view.top_face is not None:

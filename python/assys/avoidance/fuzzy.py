@@ -500,12 +500,14 @@ class Engine:
     def compile(self):
         """A function ``f(values) -> (outputs, peaks)`` for the planner's inner loop.
 
-        ``values`` is a sequence in the order of :attr:`input_names`; the result lists the crisp
+        ``values`` is a sequence of exactly one value per input, in the order of
+        :attr:`input_names`; the result lists the crisp
         outputs and the largest aggregated term activation per output, in
         :attr:`output_names` order. Same arithmetic as :meth:`process`: the rule base is
         translated once into straight-line Python (memberships inlined, no tree walking); a rule
         that is a pure conjunction is only evaluated when its first plain membership is > 0
-        (sparse: most rules are zero for any input), which leaves every output bit-identical.
+        (sparse: most rules are zero for any input; consecutive rules with the same first
+        membership share one test), which leaves every output bit-identical.
         """
         if self._compiled is not None:
             return self._compiled
@@ -578,8 +580,8 @@ class Engine:
                 emit_max(shared[key], parts)
             return shared[key]
 
-        for i in range(len(in_names)):
-            lines.append(f"    x{i} = values[{i}]")
+        if in_names:  # one unpacking instead of an index per input
+            lines.append("    " + "".join(f"x{i}, " for i in range(len(in_names))) + "= values")
 
         def factors(node):
             # the memberships of a pure conjunction ("is" nodes joined by "and"), else None
@@ -607,16 +609,21 @@ class Engine:
                 if key not in slot_names:
                     slot_names[key] = f"a{key[0]}_{key[1]}"
                     lines.append(f"    {slot_names[key]} = 0.0")
+        guard = None  # the membership the open 'if' block tests: consecutive rules share it
         for r, (rule, facs, code, keys) in enumerate(rules):
             indent = "    "
+            this_guard = None
             if facs is not None:
                 parts = [f"(1.0 - {m})" if negated else m for m, negated in facs]
                 plain = [m for m, negated in facs if not negated]
                 if plain:
-                    lines.append(f"    if {plain[0]} > 0.0:")
+                    this_guard = plain[0]
+                    if this_guard != guard:
+                        lines.append(f"    if {this_guard} > 0.0:")
                     indent = "        "
                 code = f"r{r}"
                 lines.append(f"{indent}{code} = {' * '.join(parts)}")
+            guard = this_guard
             if rule.weight != 1.0:
                 lines.append(f"{indent}r{r} = {code} * {num(rule.weight)}")
                 code = f"r{r}"

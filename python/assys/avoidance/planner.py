@@ -370,14 +370,17 @@ def plan_avoidance(start_pose, goal_pose, obstacles: Sequence[Box], tool: Option
 
     lever = tool.length_mm
     motion_is_clear = model.motion_is_clear  # bound once: the inner loop
-    best_metric = math.dist(p, pg) + lever * quat_angle(q, qg)
+    o_dx, o_dy, o_dz, o_rx, o_ry = oi
+    dist_goal, ang_goal = math.dist(p, pg), quat_angle(q, qg)  # kept for the current pose
+    best_metric = dist_goal + lever * ang_goal
+    # waypoint indices by floor(x): the oscillation check looks only at the three cells
+    # around the new x (|dx| < 1 mm), not at all 40 recent waypoints
+    cells = {math.floor(p[0]): [0]}
     since_best = 0
     n_in = len(ENGINE_INPUTS)
     values = [0.0] * n_in
     identity_order = perm == list(range(n_in))  # the engine takes the planner's tuple as it is
     for _ in range(cfg.max_steps):
-        dist_goal = math.dist(p, pg)
-        ang_goal = quat_angle(q, qg)
         if dist_goal <= step + 1e-9:
             # final approach: straight onto the goal position, turning towards the goal
             # orientation by at most one rotation step (then on the spot until it is reached)
@@ -389,7 +392,9 @@ def plan_avoidance(start_pose, goal_pose, obstacles: Sequence[Box], tool: Option
                 quats.append(q_next)
                 if last:
                     return finish(True, "goal reached")
+                cells.setdefault(math.floor(pg[0]), []).append(len(points) - 1)
                 p, q = pg, q_next
+                dist_goal, ang_goal = math.dist(p, pg), quat_angle(q, qg)
                 continue
 
         # governing box: the one whose grown surface is nearest to the TCP
@@ -415,7 +420,7 @@ def plan_avoidance(start_pose, goal_pose, obstacles: Sequence[Box], tool: Option
             for k in range(n_in):
                 values[perm[k]] = raw[k]
         outs, peaks = run(values)
-        d = (outs[oi[0]], outs[oi[1]], outs[oi[2]])
+        d = (outs[o_dx], outs[o_dy], outs[o_dz])
         if to_world is not None:
             d = to_world(d)
         norm = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
@@ -423,8 +428,8 @@ def plan_avoidance(start_pose, goal_pose, obstacles: Sequence[Box], tool: Option
             d = (d[0] * step / norm, d[1] * step / norm, d[2] * step / norm)
 
         # orientation: orthogonal to the side while a rotation rule holds, else towards the goal
-        if max(peaks[oi[3]], peaks[oi[4]]) >= 0.5:
-            rx, ry = math.radians(outs[oi[3]]), math.radians(outs[oi[4]])
+        if max(peaks[o_rx], peaks[o_ry]) >= 0.5:
+            rx, ry = math.radians(outs[o_rx]), math.radians(outs[o_ry])
             local = (-math.sin(ry), math.cos(ry) * math.sin(rx), -math.cos(ry) * math.cos(rx))
             target = to_world(local) if to_world is not None else local
             q_new = quat_rotate_towards(q, target, max_rot)
@@ -480,17 +485,25 @@ def plan_avoidance(start_pose, goal_pose, obstacles: Sequence[Box], tool: Option
         if accepted is None:
             return finish(False, f"no certified step from waypoint {len(points) - 1}: {last_why or 'no motion proposed'}")
         p, q = accepted
+        # oscillation: the first of the last 40 waypoints (not the one just left) within 1 mm
+        # and 1 deg of the new pose; |dx| >= 1 rules a point out before the distance is computed
         px = p[0]
-        for back in range(max(0, len(points) - 40), len(points) - 1):
-            # |dx| >= 1 rules a point out before the distance is computed (dist >= |dx|)
-            pb = points[back]
-            if -1.0 < pb[0] - px < 1.0 and math.dist(pb, p) < 1.0 and quat_angle(quats[back], q) < _ONE_DEG:
-                points.append(p)
-                quats.append(q)
-                return finish(False, f"oscillation: waypoint {len(points) - 1} repeats waypoint {back}")
+        cell = math.floor(px)
+        lo, hi = max(0, len(points) - 40), len(points) - 1
+        repeat = -1
+        for c in (cell - 1, cell, cell + 1):  # -1 < x - px < 1 puts floor(x) in one of these
+            for back in cells.get(c, ()):
+                if lo <= back < hi and (repeat < 0 or back < repeat):
+                    pb = points[back]
+                    if -1.0 < pb[0] - px < 1.0 and math.dist(pb, p) < 1.0 and quat_angle(quats[back], q) < _ONE_DEG:
+                        repeat = back
         points.append(p)
         quats.append(q)
-        metric = math.dist(p, pg) + lever * quat_angle(q, qg)
+        if repeat >= 0:
+            return finish(False, f"oscillation: waypoint {len(points) - 1} repeats waypoint {repeat}")
+        cells.setdefault(cell, []).append(len(points) - 1)
+        dist_goal, ang_goal = math.dist(p, pg), quat_angle(q, qg)
+        metric = dist_goal + lever * ang_goal
         if metric < best_metric - 1.0:
             best_metric, since_best = metric, 0
         else:

@@ -237,10 +237,6 @@ def test_assys_reconstruct_writes_the_occupancy_pictures(tmp_path):
     import cv2
 
     from assys.app.reconstruct import run
-    from assys.perception.watching import WatchResult
-
-    if "occupancy" not in WatchResult.__dataclass_fields__:  # until the issue-12 watcher is committed
-        pytest.skip("the watcher has no occupancy yet")
     args = argparse.Namespace(rig=None, background=None, images=None, seed=1, out=tmp_path)
     run(args)
     for name in ("views.png", "box3d.png", "occupancy.png", "occupancy_views.png", "coverage.png"):

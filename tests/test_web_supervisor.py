@@ -58,15 +58,12 @@ def test_dashboard_on_the_demo_cell(tmp_path):
         assert supervisor.state.value != "FAULT", supervisor.snapshot()["reason"]
 
         # the occupancy panel shows the live voxels with the obstacle, the coverage map is shown
-        from assys.perception.watching import WatchResult
-
-        if "occupancy" in WatchResult.__dataclass_fields__:  # the issue-12 watcher
-            browser.wait_for("document.getElementById('occupancy-img').naturalWidth > 600", timeout_s=10)
-            browser.wait_for("document.getElementById('coverage-img').naturalWidth > 600", timeout_s=10)
-            occupancy = supervisor.snapshot()["occupancy"]
-            assert occupancy["voxels"]["occupied"] > 0 and occupancy["clusters"], occupancy
-            assert browser.evaluate("document.getElementById('coverage-text').textContent").startswith(
-                "fewer than two cameras: ")
+        browser.wait_for("document.getElementById('occupancy-img').naturalWidth > 600", timeout_s=10)
+        browser.wait_for("document.getElementById('coverage-img').naturalWidth > 600", timeout_s=10)
+        occupancy = supervisor.snapshot()["occupancy"]
+        assert occupancy["voxels"]["occupied"] > 0 and occupancy["clusters"], occupancy
+        assert browser.evaluate("document.getElementById('coverage-text').textContent").startswith(
+            "fewer than two cameras: ")
 
         # the operator holds the robot from the page
         browser.click("#hold")

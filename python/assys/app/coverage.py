@@ -10,7 +10,6 @@ the default rig comes from the simulator.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from pathlib import Path
 
 __all__ = ["register", "run"]
@@ -37,11 +36,8 @@ def register(subparsers) -> None:
 def _default_volume():
     from ..perception import PerceptionConfig
 
-    names = {f.name for f in dataclasses.fields(PerceptionConfig)}
     config = PerceptionConfig()
-    if "guarded_min_mm" in names:
-        return tuple(config.guarded_min_mm), tuple(config.guarded_max_mm)
-    return tuple(config.workspace_min_mm), tuple(config.workspace_max_mm)
+    return tuple(config.guarded_min_mm), tuple(config.guarded_max_mm)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -9,7 +9,6 @@ it lives in :mod:`assys.app`: it may take its pictures from the simulator, which
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 from pathlib import Path
 
@@ -111,10 +110,7 @@ def run(args: argparse.Namespace) -> int:
         background = renderer.render_all(scene.with_obstacle(None))
         frames = renderer.render_all(scene)
         truth = scene.obstacle
-    settings = {"background_frames": 1}
-    if "square_ratio_range" in {f.name for f in dataclasses.fields(PerceptionConfig)}:  # the pre-issue-12 watcher
-        settings["square_ratio_range"] = (14.0, 23.5)
-    detector = ObstacleDetector(rig, PerceptionConfig(**settings))
+    detector = ObstacleDetector(rig, PerceptionConfig(background_frames=1))
     detector.watch(background)
     watch = detector.watch(frames)
     result = detector.reconstruct(frames)

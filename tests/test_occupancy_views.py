@@ -102,6 +102,15 @@ def test_boxes_are_outlined_where_their_corners_are_and_not_inside():
         assert near(_expected_px(corner, top), COLOURS["box_other"])
     with pytest.raises(ValueError, match="one flag per box"):
         occupancy_views(grid, ORIGIN, VOXEL, [box], counts=[True, False])
+    # a box reaching past the guarded volume (x ends at 1500 mm) is clipped at the panel's edge
+    past = Box.on_floor(1450.0, 0.0, (400.0, 300.0, 300.0), 0.0)
+    pic = occupancy_views(grid, ORIGIN, VOXEL, [past], px_per_mm=0.4)
+    left, ptop, w, h = pic.panels["top"].rect_px
+    x_end = _expected_px(past.corners()[1] * [0, 1, 1] + [1650.0, 0, 0], pic.panels["top"])
+    beyond = pic.image[ptop:ptop + h, left + w + 2:int(x_end[0]) + 3]
+    assert not np.any(np.all(beyond == COLOURS["box"], axis=2))
+    inside = pic.image[ptop:ptop + h, left:left + w]
+    assert np.any(np.all(inside == COLOURS["box"], axis=2))
 
 
 def test_cameras_are_marked_on_the_top_view(cams):

@@ -195,9 +195,12 @@ def _paint_cells(img, panel: Panel, colour_img: np.ndarray, mask: np.ndarray) ->
 
 
 def _box_outline(img, panel: Panel, box: Box, colour, thickness=2, dashed=False) -> None:
-    """The box's outline in an orthographic panel: the convex hull of its 8 corners' projections."""
+    """The box's outline in an orthographic panel: the convex hull of its 8 corners' projections,
+    clipped to the panel (a rotated box may reach past the guarded volume)."""
     corners = box.corners()
-    pts = panel.pixel(corners[:, panel.axes[0]], corners[:, panel.axes[1]]).astype(np.float32)
+    left, top, w, h = panel.rect_px
+    img = img[top:top + h, left:left + w]  # a view: OpenCV clips the lines to it
+    pts = (panel.pixel(corners[:, panel.axes[0]], corners[:, panel.axes[1]]) - [left, top]).astype(np.float32)
     hull = cv2.convexHull(pts).reshape(-1, 2)
     if dashed:
         for a, b in zip(hull, np.roll(hull, -1, axis=0)):

@@ -227,3 +227,52 @@ def test_plan_arrays_and_view_refuse_bad_input():
     assert half == pytest.approx([145.0, 145.0, 145.0]) and line_gap < 0.0
     top, ccw, cw = reference_route_lengths(tuple(u), tuple(ug), *half, view.corner_ok[0])
     assert rest[10] == top - min(ccw, cw) and rest[11] == cw - ccw
+
+
+def test_rotate_towards_twin_equals_the_pose_module_bit_for_bit():
+    from assys.transforms import quat_axis_angle, quat_rotate_towards
+    rng = random.Random(11)
+    for i in range(30_000):
+        axis = (rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-1, 1))
+        q = quat_mul(quat_axis_angle(axis, rng.uniform(-3.1, 3.1)), (0.0, 1.0, 0.0, 0.0))
+        z = tool_z(q)
+        if i % 10 == 0:
+            target = (-z[0], -z[1], -z[2])  # opposite: the fixed orthogonal axis branch
+        elif i % 10 == 1:
+            target = z  # already there
+        else:
+            target = (rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-1, 1))
+        limit = rng.choice([math.radians(30.0), rng.uniform(0.0, 3.2)])
+        assert _core.quat_rotate_towards(q, target, limit) == quat_rotate_towards(q, target, limit)
+
+
+def test_engine_inputs_are_the_documented_box_frame_geometry():
+    box = Box((800.0, 100.0, 150.0), (240.0, 160.0, 300.0), yaw_deg=25.0)
+    model = ClearanceModel([box], Tool(), 20.0, Workspace())
+    view = _core.RouteView(model, 400.0, 10.0, _FAR)
+    rng = random.Random(5)
+    seen_box = seen_free = 0
+    for _ in range(3000):
+        p = (rng.uniform(300.0, 1300.0), rng.uniform(-400.0, 600.0), rng.uniform(50.0, 700.0))
+        pg = (rng.uniform(300.0, 1300.0), rng.uniform(-400.0, 600.0), rng.uniform(50.0, 700.0))
+        k, *inputs = view.inputs(p, pg)
+        k_ref, gap = model.nearest_box(p)
+        if k_ref < 0 or gap > 400.0:
+            assert k == -1
+            assert inputs == [pg[0] - p[0], pg[1] - p[1], pg[2] - p[2]] + [_FAR] * 9 + [0.0, 0.0]
+            seen_free += 1
+            continue
+        assert k == 0
+        req = model.required
+        u, ug = box.box_from_world_point(p), box.box_from_world_point(pg)
+        hx, hy, hz = (h + req for h in box.half_size_mm)
+        line_gap = model.box_segment_distance(0, p, pg) - req - min(model.box_point_distance(0, pg) - req, 10.0)
+        if line_gap < 0.0:
+            top, ccw, cw = reference_route_lengths(u, ug, hx, hy, hz, view.corner_ok[0])
+            ways = [top - min(ccw, cw), cw - ccw]
+        else:
+            ways = [0.0, 0.0]
+        assert inputs == [ug[0] - u[0], ug[1] - u[1], ug[2] - u[2], u[0] - hx, -u[0] - hx, u[1] - hy, -u[1] - hy,
+                          abs(u[0]) - hx, abs(u[1]) - hy, u[2] - hz, gap, line_gap] + ways
+        seen_box += 1
+    assert seen_box > 500 and seen_free > 500

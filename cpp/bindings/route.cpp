@@ -19,8 +19,8 @@ namespace {
 // The governing-box view of one plan: a copy of the (immutable) model and its corner reach.
 class RouteView {
  public:
-  RouteView(const assys::ClearanceModel& model, double influence_mm, double line_slack_mm)
-      : model_(model), influence_(influence_mm), slack_(line_slack_mm) {
+  RouteView(const assys::ClearanceModel& model, double influence_mm, double line_slack_mm, double far_mm)
+      : model_(model), influence_(influence_mm), slack_(line_slack_mm), far_(far_mm) {
     for (int k = 0; k < model_.numBoxes(); ++k) corner_ok_.push_back(assys::cornerReach(model_, k));
   }
 
@@ -31,11 +31,19 @@ class RouteView {
                           v.half[2], v.line_gap, v.way_top, v.way_turn);
   }
 
+  // (k, the 14 engine inputs in the planner's order): k = -1 without a governing box
+  py::tuple inputs(const assys::Vec3& p, const assys::Vec3& goal) const {
+    const assys::GoverningView v = assys::governingView(model_, corner_ok_, p, goal, influence_, slack_);
+    const auto x = assys::engineInputs(v, p, goal, far_);
+    return py::make_tuple(v.box, x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11], x[12],
+                          x[13]);
+  }
+
   const std::vector<std::array<bool, 4>>& cornerOk() const { return corner_ok_; }
 
  private:
   assys::ClearanceModel model_;
-  double influence_, slack_;
+  double influence_, slack_, far_;
   std::vector<std::array<bool, 4>> corner_ok_;
 };
 
@@ -51,11 +59,14 @@ py::array_t<double> matrix(const std::vector<double>& data, py::ssize_t cols) {
 void register_route(py::module_& m) {
   py::class_<RouteView>(m, "RouteView",
                         "The governing box seen from the TCP (assys/route.hpp governingView), for one plan.")
-      .def(py::init<const assys::ClearanceModel&, double, double>(), py::arg("model"), py::arg("influence_mm"),
-           py::arg("line_slack_mm"))
+      .def(py::init<const assys::ClearanceModel&, double, double, double>(), py::arg("model"),
+           py::arg("influence_mm"), py::arg("line_slack_mm"), py::arg("far_mm") = assys::kRouteFar)
       .def("view", &RouteView::view, py::arg("p"), py::arg("goal"),
            "(k, gap) when no box is within the influence distance (k = -1), else (k, gap, u (3), ug (3), "
            "grown half sizes (3), line_gap, way_top, way_turn); way_* are 0 unless line_gap < 0.")
+      .def("inputs", &RouteView::inputs, py::arg("p"), py::arg("goal"),
+           "(k, ex, ey, ez, gap_px, gap_nx, gap_py, gap_ny, span_x, span_y, gap_top, gap_box, line_gap, way_top, "
+           "way_turn): the governing box (-1: none) and the engine inputs (assys/route.hpp engineInputs).")
       .def_property_readonly("corner_ok", &RouteView::cornerOk, "cornerReach of every box.");
 
   m.def(
@@ -68,6 +79,15 @@ void register_route(py::module_& m) {
       py::arg("u"), py::arg("g"), py::arg("hx"), py::arg("hy"), py::arg("hz"),
       py::arg("corner_ok") = std::array<bool, 4>{true, true, true, true},
       "(top, ccw, cw) route lengths (mm) from u to g around the grown box |x| <= hx, |y| <= hy, z <= hz.");
+
+  m.def(
+      "quat_rotate_towards",
+      [](const assys::Quat& q, const assys::Vec3& target_dir, double max_angle_rad) {
+        const assys::Quat r = assys::quatRotateTowards(q, target_dir, max_angle_rad);
+        return py::make_tuple(r[0], r[1], r[2], r[3]);
+      },
+      py::arg("q"), py::arg("target_dir"), py::arg("max_angle_rad"),
+      "assys.transforms.quat_rotate_towards in C++ (the same numbers; the planner's inner loop).");
 
   m.def(
       "python_norm",

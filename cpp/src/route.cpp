@@ -218,6 +218,46 @@ GoverningView governingView(const ClearanceModel& model, const std::vector<std::
   return v;
 }
 
+std::array<double, 14> engineInputs(const GoverningView& v, const Vec3& p, const Vec3& goal, double far_mm) {
+  if (v.box < 0)
+    return {goal[0] - p[0], goal[1] - p[1], goal[2] - p[2], far_mm, far_mm, far_mm, far_mm, far_mm, far_mm, far_mm,
+            far_mm, far_mm, 0.0, 0.0};
+  const Vec3& u = v.u;
+  const Vec3& g = v.ug;
+  const double hx = v.half[0], hy = v.half[1], hz = v.half[2];
+  return {g[0] - u[0], g[1] - u[1], g[2] - u[2], u[0] - hx, -u[0] - hx, u[1] - hy, -u[1] - hy,
+          std::fabs(u[0]) - hx, std::fabs(u[1]) - hy, u[2] - hz, v.gap, v.line_gap, v.way_top, v.way_turn};
+}
+
+Quat quatRotateTowards(const Quat& q, const Vec3& t, double max_angle_rad) {
+  const Vec3 z = toolZ(q);
+  double cx = z[1] * t[2] - z[2] * t[1];
+  double cy = z[2] * t[0] - z[0] * t[2];
+  double cz = z[0] * t[1] - z[1] * t[0];
+  const double dot = z[0] * t[0] + z[1] * t[1] + z[2] * t[2];
+  const double sn = std::sqrt(cx * cx + cy * cy + cz * cz);
+  const double angle = std::atan2(sn, dot);
+  if (angle < 1e-9) return q;
+  if (sn < 1e-12) {  // opposite: any axis orthogonal to z
+    if (std::fabs(z[0]) < 0.9) {
+      cx = 1.0, cy = 0.0, cz = 0.0;
+    } else {
+      cx = 0.0, cy = 1.0, cz = 0.0;
+    }
+  }
+  const double turn = max_angle_rad < angle ? max_angle_rad : angle;  // Python min(angle, max_angle_rad)
+  // quat_axis_angle((cx, cy, cz), turn)
+  Quat r = {1.0, 0.0, 0.0, 0.0};
+  const double n = std::sqrt(pyPow2(cx) + pyPow2(cy) + pyPow2(cz));
+  if (!(n == 0.0 || turn == 0.0)) {
+    const double s = std::sin(turn / 2.0) / n;
+    r = {std::cos(turn / 2.0), cx * s, cy * s, cz * s};
+  }
+  // quat_mul(r, q)
+  return {r[0] * q[0] - r[1] * q[1] - r[2] * q[2] - r[3] * q[3], r[0] * q[1] + r[1] * q[0] + r[2] * q[3] - r[3] * q[2],
+          r[0] * q[2] - r[1] * q[3] + r[2] * q[0] + r[3] * q[1], r[0] * q[3] + r[1] * q[2] - r[2] * q[1] + r[3] * q[0]};
+}
+
 bool sameStraightMotion(const std::vector<Vec3>& points, const std::vector<Quat>& quats, int i, int j) {
   const Vec3 z0 = toolZ(quats[i]);
   for (int k = i + 1; k <= j; ++k) {

@@ -88,6 +88,18 @@ struct GoverningView {
 GoverningView governingView(const ClearanceModel& model, const std::vector<std::array<bool, 4>>& corner_ok,
                             const Vec3& p, const Vec3& goal, double influence_mm, double line_slack_mm);
 
+// The fuzzy engine's inputs in the planner's order (assys.avoidance.planner.ENGINE_INPUTS, all mm,
+// governing box frame; their meaning is documented at the top of default.fll): goal minus TCP
+// (ex, ey, ez); the TCP's gaps to the grown box's +x, -x, +y, -y faces (gap_px = u_x - hx, ...);
+// the spans |u_x| - hx, |u_y| - hy; the height above its top u_z - hz; its gap; line_gap, way_top,
+// way_turn. Without a governing box: goal minus TCP in the world, far_mm for the nine gaps, 0, 0.
+std::array<double, 14> engineInputs(const GoverningView& view, const Vec3& p, const Vec3& goal, double far_mm);
+
+// assys.transforms.quat_rotate_towards operation by operation (the planner's inner loop calls
+// this one; tests/test_avoidance_route.py checks the two agree bit for bit): turn q about a
+// world-fixed axis so its tool z moves towards target_dir by at most max_angle_rad.
+Quat quatRotateTowards(const Quat& q, const Vec3& target_dir, double max_angle_rad);
+
 // Whether waypoints i..j lie in order on the segment i -> j with one capsule axis direction
 // (then the straight motion i -> j sweeps exactly the union of the certified steps between).
 bool sameStraightMotion(const std::vector<Vec3>& points, const std::vector<Quat>& quats, int i, int j);

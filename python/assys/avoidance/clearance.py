@@ -194,7 +194,7 @@ class ClearanceModel(_core.ClearanceModel):
             raise ValueError(f"workspace must be a Workspace, got {type(workspace).__name__}")
         margin = check_non_negative(clearance_mm, "clearance_mm")
         ws = workspace
-        super().__init__([(b._frame[:3], tuple(float(v) for v in b.size_mm), b.yaw_deg) for b in boxes],
+        super().__init__([(b._frame[:3], tuple(b.size_mm.tolist()), b.yaw_deg) for b in boxes],
                          tool.length_mm, tool.radius_mm, margin, ws.floor_z_mm, ws.floor_clearance_mm,
                          ws.reach_mm, ws.shoulder_height_mm, ws.wrist_offset_mm)
         self.boxes = boxes

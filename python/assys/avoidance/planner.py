@@ -36,7 +36,6 @@ from ..config_tables import check_fields
 from ..transforms import (
     quat_angle,
     quat_from_matrix,
-    quat_rotate_towards,
     quat_slerp,
     rotation_from_wpr,
 )
@@ -288,7 +287,7 @@ def _as_pose(name: str, pose) -> np.ndarray:
         raise ValueError(f"{name} must be 6 numbers (x, y, z, W, P, R), got {pose!r}") from None
     if arr.shape != (6,):
         raise ValueError(f"{name} must be (x, y, z, W, P, R), shape (6,), got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not all(map(math.isfinite, arr.tolist())):  # as np.all(np.isfinite(arr)), without numpy's per-call cost
         raise ValueError(f"{name} has non-finite values: {arr}")
     return arr
 
@@ -366,7 +365,8 @@ def plan_avoidance(start_pose, goal_pose, obstacles: Sequence[Box], tool: Option
             return finish(False, f"{label} violates {what}; not moving")
 
     # the governing box seen from the TCP (C++: nearest box, box-frame points, line gap, ways)
-    govern = _core.RouteView(model, cfg.influence_mm, _LINE_SLACK).view
+    govern = _core.RouteView(model, cfg.influence_mm, _LINE_SLACK, _FAR).inputs
+    rotate_towards = _core.quat_rotate_towards  # transforms.quat_rotate_towards in C++, same numbers
 
     lever = tool.length_mm
     motion_is_clear = model.motion_is_clear  # bound once: the inner loop
@@ -397,23 +397,22 @@ def plan_avoidance(start_pose, goal_pose, obstacles: Sequence[Box], tool: Option
                 dist_goal, ang_goal = math.dist(p, pg), quat_angle(q, qg)
                 continue
 
-        # governing box: the one whose grown surface is nearest to the TCP
-        # the TCP u and goal ug in the governing box's frame, its half sizes grown by the
-        # clearance; line_gap: the straight TCP-goal line against the box, relative to the
-        # goal's own gap (up to 10 mm), < 0 when the line runs closer to the box than the goal
-        # does; only then the ways are measured: way_top = top route minus the shorter side
-        # route, way_turn = clockwise minus counter-clockwise (route_lengths; side routes past
-        # a corner the wrist cannot reach levelled are ruled out), else both 0
+        # the governing box (the one whose grown surface is nearest to the TCP, if within the
+        # influence distance) and the engine inputs measured from it, in ENGINE_INPUTS order
+        # (C++ route.hpp engineInputs). With u, ug the TCP and goal in the box's frame and
+        # hx, hy, hz its half sizes grown by the clearance:
+        #   ex, ey, ez = ug - u;  gap_px, gap_nx = u_x - hx, -u_x - hx;  gap_py, gap_ny alike;
+        #   span_x, span_y = |u_x| - hx, |u_y| - hy;  gap_top = u_z - hz;  gap_box = its gap;
+        #   line_gap = the straight TCP-goal line's gap minus the goal's own (capped at 10 mm):
+        #   < 0 when the line runs closer to the box than the goal does; only then the ways are
+        #   measured (else 0): way_top = top route minus the shorter side route, way_turn =
+        #   clockwise minus counter-clockwise (route_lengths; a side route past a corner the
+        #   wrist cannot reach with the tool levelled is ruled out).
+        # Without a governing box: ex, ey, ez = goal - TCP (world), the nine gaps _FAR, ways 0.
         view = govern(p, pg)
-        if view[0] >= 0:
-            k_gov, gov_gap, u0, u1, u2, ug0, ug1, ug2, hx, hy, hz, line_gap, way_top, way_turn = view
-            raw = (ug0 - u0, ug1 - u1, ug2 - u2,
-                   u0 - hx, -u0 - hx, u1 - hy, -u1 - hy, abs(u0) - hx, abs(u1) - hy, u2 - hz,
-                   gov_gap, line_gap, way_top, way_turn)
-            to_world = boxes[k_gov].world_from_box_direction
-        else:
-            raw = (pg[0] - p[0], pg[1] - p[1], pg[2] - p[2]) + (_FAR,) * 9 + (0.0, 0.0)
-            to_world = None
+        k_gov = view[0]
+        raw = view[1:]
+        to_world = boxes[k_gov].world_from_box_direction if k_gov >= 0 else None
         if identity_order:
             values = raw
         else:
@@ -432,7 +431,7 @@ def plan_avoidance(start_pose, goal_pose, obstacles: Sequence[Box], tool: Option
             rx, ry = math.radians(outs[o_rx]), math.radians(outs[o_ry])
             local = (-math.sin(ry), math.cos(ry) * math.sin(rx), -math.cos(ry) * math.cos(rx))
             target = to_world(local) if to_world is not None else local
-            q_new = quat_rotate_towards(q, target, max_rot)
+            q_new = rotate_towards(q, target, max_rot)
         elif ang_goal > 1e-12:
             q_new = quat_slerp(q, qg, min(1.0, max_rot / ang_goal))
         else:
@@ -460,7 +459,7 @@ def plan_avoidance(start_pose, goal_pose, obstacles: Sequence[Box], tool: Option
             elif rank == 5:
                 # a tool left tilted (a turn was refused) may not be able to slerp to the goal
                 # orientation beside a box: pointing down, its body stands clear above the TCP
-                cp, cq = full, quat_rotate_towards(q, (0.0, 0.0, -1.0), max_rot)
+                cp, cq = full, rotate_towards(q, (0.0, 0.0, -1.0), max_rot)
             elif rank == 6:
                 cp, cq = (p[0], p[1], p[2] + 0.5 * step), q_new
             elif rank == 7:

@@ -14,6 +14,7 @@ Run: .venv/bin/python bench/bench_occupancy.py
 
 from __future__ import annotations
 
+import os
 import time
 
 import cv2
@@ -82,6 +83,7 @@ def main() -> None:
     occ = assys.Occupancy(rig, MIN_MM, MAX_MM, voxel_mm=20.0, margin_px=1.0)
     build_s = time.perf_counter() - t0
     nx, ny, nz = occ.shape
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print(f"grid {nx}x{ny}x{nz} = {nx * ny * nz} voxels of 20 mm, 3 cameras 640x480; construction {build_s:.2f} s")
     tables = []
     for c in range(occ.n_cameras):
@@ -89,7 +91,7 @@ def main() -> None:
         tables.append((pix, thr, pix >= 0, np.where(pix >= 0, pix, 0)))
     sets = label_sets(rig)
     print(f"{'labels':10s} {'assys ms':>9s} {'numpy ms':>9s} {'numpy/assys':>11s}   C++ parts (median ms): "
-          "distance free evidence clusters | occupied clusters")
+          "distance free evidence clusters total | occupied clusters")
     for name, (labels, capsules) in sets.items():
         timings = []
 
@@ -101,10 +103,10 @@ def main() -> None:
         res = occ.update(labels, robot_capsules=capsules)
         free = numpy_rule(occ, tables, labels)
         same = np.array_equal(res.grid == assys.occupancy.FREE, free)
-        parts = {k: float(np.median([t[k] for t in timings])) for k in ("distance", "free", "evidence", "clusters")}
+        parts = {k: float(np.median([t[k] for t in timings])) for k in ("distance", "free", "evidence", "clusters", "total")}
         counts = res.counts()
         print(f"{name:10s} {a:9.2f} {b:9.2f} {b / a:11.2f}   {parts['distance']:.2f} {parts['free']:.2f} "
-              f"{parts['evidence']:.2f} {parts['clusters']:.2f} | {counts['occupied']} {len(res.clusters)}"
+              f"{parts['evidence']:.2f} {parts['clusters']:.2f} {parts['total']:.2f} | {counts['occupied']} {len(res.clusters)}"
               f"{'' if same else '  GRIDS DIFFER'}")
     bands = occ.coverage_summary(band_mm=400.0)
     print("coverage of this volume (fraction of voxels seen by < 2 cameras / by none), per 400 mm band:")

@@ -382,6 +382,52 @@ OccupancyGrid::OccupancyGrid(std::vector<CameraModel> cameras, const OccupancyCo
   while (int64_t(block_saturation_) * block_saturation_ <= max_block_threshold) ++block_saturation_;
   saturation_px_ = static_cast<int>(std::floor(std::sqrt(double(max_threshold_all)))) + 1;
   while (int64_t(saturation_px_) * saturation_px_ <= max_threshold_all) ++saturation_px_;
+  // Sub-blocks of 2x2x2 voxels, tested on the exact D^2 inside blocks that were not free. Same
+  // covering threshold as the blocks; a sub-block whose threshold reaches the saturation S^2 is
+  // left to its voxels (S stays that of the voxels: no extra distance-transform work).
+  sub_blocks_ = ((shape_.array() + 1) / 2).matrix();
+  const int64_t n_sub = int64_t(sub_blocks_.x()) * sub_blocks_.y() * sub_blocks_.z();
+  sub_block_table_.assign(cameras_.size(), std::vector<uint32_t>(n_sub, kNotInView));
+  for (size_t c = 0; c < cameras_.size(); ++c) {
+    const int W = cameras_[c].width;
+    const int code_bits = pixel_shift_[c], shift = threshold_shift_[c];
+    const uint32_t code_max = (1u << code_bits) - 1u;
+    for (int sx = 0; sx < sub_blocks_.x(); ++sx)
+      for (int sy = 0; sy < sub_blocks_.y(); ++sy)
+        for (int sz = 0; sz < sub_blocks_.z(); ++sz) {
+          const int x1 = std::min(nx, 2 * sx + 2), y1 = std::min(ny, 2 * sy + 2), z1 = std::min(nz, 2 * sz + 2);
+          double sum_x = 0, sum_y = 0;
+          int n = 0;
+          bool all_in_view = true;
+          for (int ix = 2 * sx; ix < x1; ++ix)
+            for (int iy = 2 * sy; iy < y1; ++iy)
+              for (int iz = 2 * sz; iz < z1; ++iz) {
+                const int32_t p = pixelIndex(static_cast<int>(c), flatIndex(ix, iy, iz));
+                all_in_view &= p >= 0;
+                sum_x += p % W;
+                sum_y += p / W;
+                ++n;
+              }
+          if (!all_in_view) continue;
+          const double pbx = std::floor(sum_x / n + 0.5), pby = std::floor(sum_y / n + 0.5);
+          double need = 0;
+          for (int ix = 2 * sx; ix < x1; ++ix)
+            for (int iy = 2 * sy; iy < y1; ++iy)
+              for (int iz = 2 * sz; iz < z1; ++iz) {
+                const int64_t v = flatIndex(ix, iy, iz);
+                const int32_t p = pixelIndex(static_cast<int>(c), v);
+                const double reach = std::hypot(p % W - pbx, p / W - pby) +
+                                     std::sqrt(double(squaredThreshold(static_cast<int>(c), v)));
+                need = std::max(need, reach * reach);
+              }
+          const uint64_t thr = static_cast<uint64_t>(std::ceil(need + 1e-6));
+          const uint64_t code = (thr + (uint64_t(1) << shift) - 1) >> shift;
+          if (code > code_max || (code << shift) >= uint64_t(saturation_px_) * saturation_px_) continue;
+          const int64_t sb = (int64_t(sx) * sub_blocks_.y() + sy) * sub_blocks_.z() + sz;
+          const uint32_t pix = static_cast<uint32_t>(pby) * W + static_cast<uint32_t>(pbx);
+          sub_block_table_[c][sb] = (pix << code_bits) | static_cast<uint32_t>(code);
+        }
+  }
   initial_state_.resize(n_voxels_);
   blind_columns_.assign(size_t(nx) * ny, 0);
   for (int64_t v = 0; v < n_voxels_; ++v) {
@@ -547,6 +593,21 @@ void OccupancyGrid::update(const std::vector<cv::Mat>& labels, const std::vector
         }
       }
     };
+    std::vector<const uint32_t*> sub_tabs(n_cams);
+    for (size_t i = 0; i < n_cams; ++i) sub_tabs[i] = sub_block_table_[witnesses[i]].data();
+    thread_local std::vector<uint8_t> sub_state;  // per sub-block: 0 not tested, 1 free, 2 not free
+    sub_state.assign(size_t(sub_blocks_.x()) * sub_blocks_.y() * sub_blocks_.z(), 0);
+    auto testSubBlock = [&](const auto& dist_of, int64_t sb) {
+      for (size_t k = 0; k < n_cams; ++k) {
+        const size_t c = lead + k < n_cams ? lead + k : lead + k - n_cams;
+        const uint32_t e = sub_tabs[c][sb];
+        if (e != kNotInView && uint32_t(dist_of[c][e >> pshift[c]]) > ((e & mask[c]) << tshift[c])) {
+          lead = c;
+          return true;
+        }
+      }
+      return false;
+    };
     for (int ix = 0; ix < nx; ++ix)
       for (int iy = 0; iy < ny; ++iy) {
         const int64_t base = flatIndex(ix, iy, 0);
@@ -566,8 +627,20 @@ void OccupancyGrid::update(const std::vector<cv::Mat>& labels, const std::vector
             ++bz;
             continue;
           }
-          if (narrow) testVoxels(dists8, base, bz * kBlock, z1);
-          else testVoxels(dists, base, bz * kBlock, z1);
+          // Sub-blocks of this column inside the block, then the voxels of those not proven free.
+          const int64_t sb_col = (int64_t(ix / 2) * sub_blocks_.y() + iy / 2) * sub_blocks_.z();
+          for (int sz = bz * kBlock / 2; sz < (z1 + 1) / 2; ++sz) {
+            uint8_t& known = sub_state[sb_col + sz];
+            if (known == 0) known = (narrow ? testSubBlock(dists8, sb_col + sz) : testSubBlock(dists, sb_col + sz)) ? 1 : 2;
+            const int za = 2 * sz, zb = std::min(z1, 2 * sz + 2);
+            if (known == 1) {
+              for (int iz = za; iz < zb; ++iz) st[base + iz] = st[base + iz] == kOccupied ? kFree : st[base + iz];
+            } else if (narrow) {
+              testVoxels(dists8, base, za, zb);
+            } else {
+              testVoxels(dists, base, za, zb);
+            }
+          }
           ++bz;
         }
       }

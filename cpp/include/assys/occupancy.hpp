@@ -175,6 +175,9 @@ class OccupancyGrid {
   Eigen::Vector3i blocks_ = Eigen::Vector3i::Zero();
   std::vector<std::vector<int32_t>> block_pixel_;
   std::vector<std::vector<uint32_t>> block_threshold_;
+  // Sub-blocks of 2x2x2 voxels, per camera, packed like the voxel table (exact D^2).
+  Eigen::Vector3i sub_blocks_ = Eigen::Vector3i::Zero();
+  std::vector<std::vector<uint32_t>> sub_block_table_;
 };
 
 }  // namespace assys

@@ -350,3 +350,26 @@ def test_compiled_engine_equals_the_interpreted_one_on_the_shipped_rule_base():
         for k, name in enumerate(eng.output_names):
             assert outs[k] == pytest.approx(ref[name], abs=1e-9)
             assert peaks[k] == pytest.approx(max(acts[name].values(), default=0.0), abs=1e-12)
+
+
+def test_compiled_engine_with_selected_peaks_gives_the_same_numbers():
+    import random
+
+    eng = default_engine()
+    full = eng.compile()
+    some = eng.compile(peaks=("ry", "dx"))
+    assert eng.compile(peaks=("ry", "dx")) is some  # cached with the full one
+    names = eng.input_names
+    out_names = eng.output_names
+    rng = random.Random(8)
+    breakpoints = [-60, -50, -25, -20, -10, 0, 10, 15, 20, 25, 30, 35, 60, 90, 100, 150, 200]
+    for _ in range(2000):
+        values = [rng.choice([rng.uniform(-300, 300), rng.choice(breakpoints)]) for _ in names]
+        outs, peaks = full(values)
+        outs2, peaks2 = some(values)
+        assert outs2 == outs  # bit for bit
+        assert peaks2 == [peaks[out_names.index("ry")], peaks[out_names.index("dx")]]
+        ref = eng.process(dict(zip(names, values)))
+        assert outs == pytest.approx([ref[n] for n in out_names], abs=1e-9)
+    with pytest.raises(FuzzyConfigError, match="unknown outputs"):
+        eng.compile(peaks=("nope",))

@@ -497,7 +497,7 @@ class Engine:
         return out
 
     # -- the fast path used by the planner -----------------------------------------------------
-    def compile(self):
+    def compile(self, peaks: Optional[Sequence[str]] = None):
         """A function ``f(values) -> (outputs, peaks)`` for the planner's inner loop.
 
         ``values`` is a sequence of exactly one value per input, in the order of
@@ -508,13 +508,35 @@ class Engine:
         that is a pure conjunction is only evaluated when its first plain membership is > 0
         (sparse: most rules are zero for any input; consecutive rules with the same first
         membership share one test), which leaves every output bit-identical.
+
+        Parameters
+        ----------
+        peaks : sequence of str, optional
+            Output names whose peak activation is wanted; the peaks list then holds only those,
+            in this order (the planner reads the rotation outputs' peaks only). Default: all.
         """
+        if peaks is not None:
+            wanted = tuple(peaks)
+            unknown = [n for n in wanted if n not in self.outputs]
+            if unknown:
+                raise FuzzyConfigError(f"compile(peaks=...) names unknown outputs {unknown}; "
+                                       f"the engine has {list(self.outputs)}")
+            base = self.compile()
+            variants = base.__dict__.setdefault("variants", {})  # dropped with the base on any edit
+            run = variants.get(wanted)
+            if run is None:
+                run = variants[wanted] = self._compile_for(wanted)
+            return run
         if self._compiled is not None:
             return self._compiled
+        self._compiled = self._compile_for(None)
+        return self._compiled
+
+    def _compile_for(self, wanted):
         in_names = list(self.inputs)
         out_names = list(self.outputs)
         if any(b.conjunction != "AlgebraicProduct" or b.disjunction != "Maximum" for b in self.blocks):
-            return self._generic_compiled(in_names, out_names)
+            return self._generic_compiled(in_names, out_names, wanted)
         in_index = {n: i for i, n in enumerate(in_names)}
         lines = ["def _run(values):"]
         mu_of: Dict[Tuple[str, str], str] = {}
@@ -630,7 +652,11 @@ class Engine:
             for key in keys:
                 a = slot_names[key]
                 lines.append(f"{indent}if {code} > {a}: {a} = {code}")
-        outs, peaks = [], []
+        def product(a: str, v: float) -> str:
+            # a slot is finite and >= +0.0, so a * +0.0 is exactly +0.0: the literal saves the multiply
+            return "0.0" if v == 0.0 and math.copysign(1.0, v) > 0.0 else f"{a} * {num(v)}"
+
+        outs, peak_of = [], {}
         for o, name in enumerate(out_names):
             var = self.outputs[name]
             acts = []
@@ -640,29 +666,32 @@ class Engine:
                 acts.append((slot_names[(o, k)], term.value))
             if not acts:
                 outs.append(num(var.default))
-                peaks.append("0.0")
+                peak_of[name] = "0.0"
                 continue
             den = " + ".join(a for a, _ in acts)
-            numer = " + ".join(f"{a} * {num(v)}" for a, v in acts)
+            numer = " + ".join(product(a, v) for a, v in acts)
             lines.append(f"    d{o} = {den}")
             lines.append(f"    o{o} = ({numer}) / d{o} if d{o} > 0.0 else {num(var.default)}")
             outs.append(f"o{o}")
-            emit_max(f"p{o}", [a for a, _ in acts])
-            peaks.append(f"p{o}")
+            if wanted is None or name in wanted:
+                emit_max(f"p{o}", [a for a, _ in acts])
+                peak_of[name] = f"p{o}"
+        peaks = [peak_of[n] for n in (out_names if wanted is None else wanted)]
         lines.append(f"    return [{', '.join(outs)}], [{', '.join(peaks)}]")
         namespace: Dict[str, object] = {}
         exec(compile("\n".join(lines), f"<fuzzy engine {self.name}>", "exec"), namespace)  # generated from validated numbers and names only
-        self._compiled = namespace["_run"]
-        self._source = "\n".join(lines)
-        return self._compiled
+        if wanted is None:
+            self._source = "\n".join(lines)
+        return namespace["_run"]
 
-    def _generic_compiled(self, in_names, out_names):
+    def _generic_compiled(self, in_names, out_names, wanted=None):
+        names = out_names if wanted is None else list(wanted)
+
         def run(values):
             crisp = dict(zip(in_names, values))
             acts = self.activations(crisp)
             res = self.process(crisp)
-            return [res[n] for n in out_names], [max(acts[n].values(), default=0.0) for n in out_names]
-        self._compiled = run
+            return [res[n] for n in out_names], [max(acts[n].values(), default=0.0) for n in names]
         return run
 
     @staticmethod

@@ -334,7 +334,7 @@ def plan_avoidance(start_pose, goal_pose, obstacles: Sequence[Box], tool: Option
     if len(boxes) > cfg.max_obstacles:
         raise ValueError(f"at most {cfg.max_obstacles} obstacles per plan, got {len(boxes)}")
     engine = cfg.engine()
-    run = engine.compile()
+    run = engine.compile(peaks=ENGINE_OUTPUTS[3:])  # the peaks of rx, ry only: all the planner reads
     in_order = engine.input_names
     perm = [in_order.index(n) for n in ENGINE_INPUTS]  # planner order -> engine order
     out_order = engine.output_names
@@ -370,7 +370,7 @@ def plan_avoidance(start_pose, goal_pose, obstacles: Sequence[Box], tool: Option
 
     lever = tool.length_mm
     motion_is_clear = model.motion_is_clear  # bound once: the inner loop
-    o_dx, o_dy, o_dz, o_rx, o_ry = oi
+    o_dx, o_dy, o_dz, o_rx, o_ry = oi  # peaks come as (rx, ry)
     dist_goal, ang_goal = math.dist(p, pg), quat_angle(q, qg)  # kept for the current pose
     best_metric = dist_goal + lever * ang_goal
     # waypoint indices by floor(x): the oscillation check looks only at the three cells
@@ -427,7 +427,7 @@ def plan_avoidance(start_pose, goal_pose, obstacles: Sequence[Box], tool: Option
             d = (d[0] * step / norm, d[1] * step / norm, d[2] * step / norm)
 
         # orientation: orthogonal to the side while a rotation rule holds, else towards the goal
-        if max(peaks[o_rx], peaks[o_ry]) >= 0.5:
+        if max(peaks[0], peaks[1]) >= 0.5:
             rx, ry = math.radians(outs[o_rx]), math.radians(outs[o_ry])
             local = (-math.sin(ry), math.cos(ry) * math.sin(rx), -math.cos(ry) * math.cos(rx))
             target = to_world(local) if to_world is not None else local

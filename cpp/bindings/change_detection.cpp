@@ -41,6 +41,8 @@ using Image = py::array_t<uint8_t, py::array::c_style>;
   X(shadow_ncc_min)            \
   X(shadow_min_factor)         \
   X(shadow_max_factor)         \
+  X(shadow_support)            \
+  X(shadow_fg_margin_px)       \
   X(saturation_level)          \
   X(adapt_rate)                \
   X(adapt_margin_px)

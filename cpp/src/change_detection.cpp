@@ -259,6 +259,8 @@ void ChangeConfig::validate() const {
   requireRange("shadow_ncc_min", shadow_ncc_min, 0.0, 1.0);
   requireRange("shadow_min_factor", shadow_min_factor, 0.0, 1.0);
   requireRange("shadow_max_factor", shadow_max_factor, shadow_min_factor, 1.0);
+  requireRange("shadow_support", shadow_support, 0.05, 1.0);
+  requireRange("shadow_fg_margin_px", shadow_fg_margin_px, 0, 64);
   requireRange("saturation_level", saturation_level, 1, 256);
   requireRange("adapt_rate", adapt_rate, 0.0, 1.0);
   requireRange("adapt_margin_px", adapt_margin_px, 0, 1000);
@@ -596,13 +598,18 @@ void ChangeDetector::classify(const cv::Mat& frame_bgr, const cv::Mat& unknown_m
       }
     }
   }
-  // A flagged window says "something in here differs": mark the whole window. Conversely a
-  // pixel may be shadow only if every window containing it is a confident shadow window: one
-  // window alone can pass by coincidence (measured: a face edge of a dark box whose step
-  // happened to correlate with the floor's texture).
+  // A flagged window says "something in here differs": mark the whole window (flags take
+  // precedence over shadows). Conversely a pixel may be shadow only if most windows containing
+  // it (shadow_support of the (2r+1)^2) are confident shadow windows: one window alone can pass
+  // by coincidence (measured: a face edge of a dark box whose step happened to correlate with
+  // the floor's texture), while requiring all of them left a real shadow speckled wherever the
+  // floor's texture is locally too weak to judge.
   const cv::Mat kernel = cv::getStructuringElement(cv::MORPH_RECT, ks);
   cv::dilate(struct_flag_, struct_flag_, kernel);
-  cv::erode(shadow_ok_, shadow_ok_, kernel, cv::Point(-1, -1), 1, cv::BORDER_CONSTANT, cv::Scalar(0));
+  cv::boxFilter(shadow_ok_, shadow_count_, CV_8U, ks, cv::Point(-1, -1), false, cv::BORDER_CONSTANT);
+  const int support = static_cast<int>(std::ceil(config_.shadow_support * k * k));
+  cv::compare(shadow_count_, support, shadow_count_, cv::CMP_GE);
+  cv::bitwise_and(shadow_ok_, shadow_count_, shadow_ok_);  // and the pixel's own window
   info.timings.structure_ms = msSince(t1);
 
   // ---- colour test and labels, full resolution ----------------------------------------------
@@ -677,6 +684,21 @@ void ChangeDetector::classify(const cv::Mat& frame_bgr, const cv::Mat& unknown_m
       bool match = true;
       for (int c = 0; c < 3; ++c) match &= v[c] >= r * lo[c] * rlo - nk[c] && v[c] <= r * hi[c] * rhi + nk[c];
       out[x] = match ? kSh : kFg;
+    }
+  }
+  // A shadow claim rests on windows reaching 2r+1 px: next to FOREGROUND that evidence may be
+  // the obstacle's own (measured: a floor-grey 70 mm cylinder lying in a cast shadow, one of
+  // its pixels matched the darkened floor), so shadow within shadow_fg_margin_px of it is
+  // FOREGROUND.
+  // (Excluding structure-flagged FOREGROUND from this rule brought that case back.)
+  if (config_.shadows && config_.shadow_fg_margin_px > 0) {
+    const int m = config_.shadow_fg_margin_px;
+    cv::compare(labels, kFg, near_fg_, cv::CMP_EQ);
+    cv::dilate(near_fg_, near_fg_, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * m + 1, 2 * m + 1)));
+    for (int y = 0; y < rows_; ++y) {
+      const uint8_t* __restrict nf = near_fg_.ptr<uint8_t>(y);
+      uint8_t* __restrict out = labels.ptr<uint8_t>(y);
+      for (int x = 0; x < cols_; ++x) out[x] = (out[x] == kSh && nf[x]) ? kFg : out[x];
     }
   }
   info.timings.colour_ms = msSince(t2);

@@ -87,6 +87,10 @@ struct ChangeConfig {
   double shadow_ncc_min = 0.7;
   double shadow_min_factor = 0.3;
   double shadow_max_factor = 0.95;
+  // ... and at least this fraction of the windows containing the pixel are such shadow windows.
+  double shadow_support = 0.5;
+  // Shadow within this distance (px) of FOREGROUND is FOREGROUND (see classify()).
+  int shadow_fg_margin_px = 2;
   // Saturation: a pixel >= saturation_level in a channel whose expected value is also >= it is
   // UNKNOWN.
   int saturation_level = 250;
@@ -160,7 +164,7 @@ class ChangeDetector {
   double noise_half_ = 1.0;    // noise of the half-res grey image
   // Scratch buffers reused frame to frame (no allocation in the steady state).
   cv::Mat gain_full_ /* quarter resolution, CV_32FC3 */, gain_half_grey_, grey_, f_half_, f_mu_, f_sq_, f_cross_, tmp_;
-  cv::Mat struct_flag_, shadow_ok_, rho_half_;
+  cv::Mat struct_flag_, shadow_ok_, shadow_count_, rho_half_, near_fg_;
   cv::Mat adapt_block_, adapt_src_, adapt_gain_;
   std::vector<float> row_gain_, moments_scratch_;
   std::vector<uint8_t> row_zero_;

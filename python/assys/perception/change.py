@@ -77,6 +77,8 @@ class ChangeConfig:
     shadow_ncc_min: float = 0.7
     shadow_min_factor: float = 0.3
     shadow_max_factor: float = 0.95
+    shadow_support: float = 0.5
+    shadow_fg_margin_px: int = 2
     saturation_level: int = 250
     adapt_rate: float = 0.02
     adapt_margin_px: int = 12

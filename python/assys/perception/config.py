@@ -87,11 +87,14 @@ class PerceptionConfig:
     max_reprojection_px: float = 3.0
     refine_search_px: float = 3.0
     max_refine_residual_px: float = 1.5
-    max_refine_shift_mm: float = 15.0
+    max_refine_shift_mm: float = 10.0
     max_candidates: int = 12
     cover_tolerance_px: float = 1.0
     structure_rim_px: float = 14.0
-    colour_sure: float = 45.0
+    colour_sure: float = 30.0
+    shadow_ncc: float = 0.6
+    floor_shadows: bool = False
+    shadow_texture_grey: float = 4.0
     max_uncovered_px: int = 12
     workspace_min_mm: tuple = (300.0, -800.0, -20.0)
     workspace_max_mm: tuple = (1500.0, 800.0, 1200.0)

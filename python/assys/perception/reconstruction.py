@@ -204,8 +204,12 @@ class ObstacleDetector:
             result.reason = "nothing found: no cluster of occupied voxels counts as an obstacle"
             return self._finish(result, t_start)
         greys = [cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for f in frames]
+        t0 = time.perf_counter()
+        floor_shadows = self._floor_shadows(frames, watch) if self.config.floor_shadows else None
+        result.timings_ms["shadows"] = (time.perf_counter() - t0) * 1e3
         for cluster in clusters:
-            attempt = self._reconstruct_cluster(frames, greys, watch, cluster, arm_segments, result.timings_ms)
+            attempt = self._reconstruct_cluster(frames, greys, watch, cluster, arm_segments, result.timings_ms,
+                                                floor_shadows)
             result.attempts.append(attempt)
             result.obstacles.append(attempt.box)
             result.precise.append(attempt.precise)
@@ -229,7 +233,7 @@ class ObstacleDetector:
         return Box(b.center_mm, b.size_mm, b.yaw_deg, uncertainty_mm=sigma)
 
     def _reconstruct_cluster(self, frames, greys, watch: WatchResult, cluster: ClusterReport, arm_segments,
-                             timings: dict) -> ObstacleAttempt:
+                             timings: dict, floor_shadows=None) -> ObstacleAttempt:
         cfg = self.config
         attempt = ObstacleAttempt(cluster, self._conservative(cluster), precise=False)
         t0 = time.perf_counter()
@@ -245,7 +249,7 @@ class ObstacleDetector:
                 region = np.zeros((h, w), np.uint8)
                 cv2.fillConvexPoly(region, np.round(hull - [x, y]).astype(np.int32), 1)
                 fg = ((labels[y:y + h, x:x + w] == FOREGROUND) & (region > 0)).astype(np.uint8)
-                distance = self._colour_distance(v, frame, labels, roi)
+                distance, shadow = self._colour_distance(v, frame, labels, roi)
                 if distance is not None:
                     contrast = np.zeros_like(grey)
                     contrast[y:y + h, x:x + w] = np.clip(distance * cfg.contrast_gain, 0, 255).astype(np.uint8)
@@ -255,7 +259,12 @@ class ObstacleDetector:
                 # alone (an object of the floor's own colour) is kept whole, rim included, so a
                 # box must cover all of it: such an outline is not precise enough to vouch for one.
                 if distance is not None:
-                    colour = (fg > 0) & (distance > cfg.colour_sure)
+                    # FOREGROUND that is the floor, only darker (same chroma, same texture): a
+                    # cast shadow the change detector was not sure of; no box need cover it.
+                    if floor_shadows is not None and floor_shadows[v] is not None:
+                        shadow = shadow | floor_shadows[v][y:y + h, x:x + w]
+                    fg = (fg > 0) & ~shadow
+                    colour = fg & (distance > cfg.colour_sure)
                     r = int(np.ceil(cfg.structure_rim_px))
                     near = cv2.dilate(colour.astype(np.uint8), cv2.getStructuringElement(
                         cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))) > 0
@@ -323,11 +332,12 @@ class ObstacleDetector:
         return (int(x0), int(y0), int(x1 - x0), int(y1 - y0)), hull
 
     def _colour_distance(self, v: int, frame, labels, roi) -> np.ndarray | None:
-        """|frame - gain * background| (float32 h x w, grey levels) in a window; the per-channel
-        gain is the median ratio over the window's BACKGROUND pixels (exposure, white balance)."""
+        """Colour distance (float32 h x w, grey levels) of the frame from the gain-compensated
+        background's 3x3 envelope in a window; the per-channel gain is the median ratio over the
+        window's BACKGROUND pixels (exposure, white balance)."""
         background = self.watcher.background_bgr(v)
         if background is None:
-            return None
+            return None, None
         x, y, w, h = roi
         window = frame[y:y + h, x:x + w].astype(np.float32)
         bg = background[y:y + h, x:x + w]
@@ -335,8 +345,90 @@ class ObstacleDetector:
         gain = np.ones(3, np.float32)
         if np.count_nonzero(free) > 50:
             gain = np.median(window[::2, ::2][free] / np.maximum(bg[::2, ::2][free], 1.0), axis=0).astype(np.float32)
-        diff = window - bg * gain
-        return cv2.sqrt(cv2.transform(diff * diff, np.ones((1, 3), np.float32)))
+        # Against the background's 3x3 min/max envelope (as the change detector's colour test):
+        # a sub-pixel camera jitter moves sharp floor edges (paint) without leaving it.
+        kernel = np.ones((3, 3), np.uint8)
+        low, high = cv2.erode(bg, kernel) * gain, cv2.dilate(bg, kernel) * gain
+        diff = np.maximum(low - window, 0) + np.maximum(window - high, 0)
+        distance = cv2.sqrt(cv2.transform(diff * diff, np.ones((1, 3), np.float32)))
+        return distance, self._shadow_like(window, bg * gain)
+
+    def _floor_shadows(self, frames, watch: WatchResult) -> list:
+        """Per view the FOREGROUND pixels (bool H x W) that are the floor seen darker: one factor k
+        for all channels (k in [0.15, 0.97]), and where their viewing ray meets the floor, another
+        camera sees that floor point darkened alike (FOREGROUND or SHADOW, factor within 0.12) and
+        none sees it lit (BACKGROUND); a camera that sees something else there (the object in
+        front of it) does not count. A cast shadow lies on the floor and is the same from every
+        camera; an object's pixel hides floor that another camera sees lit, so it stays in the
+        silhouette. (A dark object's pixel whose floor point another camera sees in a shadow of
+        the same darkness is taken for shadow: the precise box's cover test is weaker there.)"""
+        views = []
+        for v, (frame, view) in enumerate(zip(frames, watch.views)):
+            bg = self.watcher.background_bgr(v)
+            if bg is None or view.labels is None:
+                return [None] * len(frames)
+            labels = view.labels
+            free = labels[::4, ::4] == 0
+            f = frame.astype(np.float32)
+            gain = np.ones(3, np.float32)
+            if np.count_nonzero(free) > 50:
+                gain = np.median(f[::4, ::4][free] / np.maximum(bg[::4, ::4][free], 1.0), axis=0).astype(np.float32)
+            ratio = f / np.maximum(bg * gain, 1.0)
+            k = ratio.mean(axis=2)
+            alike = np.abs(ratio - k[..., None]).max(axis=2) <= 0.06 + 0.1 * k
+            views.append((labels, k, alike))
+        out = []
+        for v, cam in enumerate(self.rig.cameras):
+            labels, k, alike = views[v]
+            dark = (labels == FOREGROUND) & alike & (k >= 0.15) & (k <= 0.97)
+            ys, xs = np.nonzero(dark)
+            mask = np.zeros(labels.shape, bool)
+            if not len(xs):
+                out.append(mask)
+                continue
+            ideal = cam.undistort_points(np.column_stack([xs, ys]).astype(float))
+            rays = np.column_stack([ideal, np.ones(len(ideal))]) @ np.linalg.inv(cam.K).T @ cam.R
+            c = cam.center_world
+            with np.errstate(divide="ignore", invalid="ignore"):
+                s = -c[2] / rays[:, 2]
+            floor = c + s[:, None] * rays
+            agree = np.zeros(len(xs), int)
+            contradict = ~np.isfinite(s) | (s <= 0)
+            for w, other in enumerate(self.rig.cameras):
+                if w == v:
+                    continue
+                lab_w, k_w, alike_w = views[w]
+                uv = np.round(other.project(floor)).astype(np.int64, copy=False) if np.all(np.isfinite(floor)) else \
+                    np.full((len(xs), 2), -1, np.int64)
+                inside = (uv[:, 0] >= 0) & (uv[:, 0] < lab_w.shape[1]) & (uv[:, 1] >= 0) & (uv[:, 1] < lab_w.shape[0])
+                u, vv = np.clip(uv[:, 0], 0, lab_w.shape[1] - 1), np.clip(uv[:, 1], 0, lab_w.shape[0] - 1)
+                lw = lab_w[vv, u]
+                same = ((lw == FOREGROUND) | (lw == 2)) & alike_w[vv, u] & (np.abs(k_w[vv, u] - k[ys, xs]) <= 0.12)
+                agree += inside & same
+                contradict |= inside & (lw == 0)  # that floor point is lit in this view
+            mask[ys, xs] = (agree >= 1) & ~contradict
+            out.append(mask)
+        return out
+
+    def _shadow_like(self, window: np.ndarray, expected: np.ndarray) -> np.ndarray:
+        """Pixels (bool h x w) that look like the background seen darker: every channel the
+        expected value times one factor k in [0.15, 0.97] (within 0.06 + 10 % of k), and the
+        local texture the background's (ZNCC >= ``shadow_ncc`` over 7x7 windows where the
+        background has texture). Not grown: that would eat into the object's own outline."""
+        cfg = self.config
+        ratio = window / np.maximum(expected, 1.0)
+        k = ratio.mean(axis=2)
+        chroma = np.abs(ratio - k[..., None]).max(axis=2) <= 0.06 + 0.1 * k
+        f = window.mean(axis=2)
+        b = expected.mean(axis=2)
+        size = (7, 7)
+        mf, mb = cv2.boxFilter(f, -1, size), cv2.boxFilter(b, -1, size)
+        vf = cv2.boxFilter(f * f, -1, size) - mf * mf
+        vb = cv2.boxFilter(b * b, -1, size) - mb * mb
+        cov = cv2.boxFilter(f * b, -1, size) - mf * mb
+        textured = vb >= cfg.shadow_texture_grey ** 2
+        zncc = cov / np.sqrt(np.maximum(vf * vb, 1e-6))
+        return (k >= 0.15) & (k <= 0.97) & chroma & textured & (zncc >= cfg.shadow_ncc)
 
     def _corners(self, frame, grey, contrast, roi, silhouette) -> np.ndarray:
         """CSS corners on the grey frame and on the colour-contrast image, near the silhouette."""
@@ -498,6 +590,12 @@ class ObstacleDetector:
         if shift > cfg.max_refine_shift_mm:
             raise _Refused(f"inconsistent: the image refinement moved a corner {shift:.0f} mm from the "
                            f"triangulated rectangle (limit {cfg.max_refine_shift_mm:.0f})")
+        # The top is at least as high as its triangulated corners say: the refinement may pull
+        # the height down (corners of tape ends or side faces near the predicted ones), and a
+        # box too low is the unsafe error.
+        height = max(float(box.size_mm[2]), float(np.mean(fit.top_corners[:, 2])))
+        box = Box(np.array([box.center_mm[0], box.center_mm[1], height / 2.0]),
+                  np.array([box.size_mm[0], box.size_mm[1], height]), box.yaw_deg, box.uncertainty_mm)
         empty = self._outside_occupied(box, watch.occupancy)
         if empty:
             raise _Refused(f"outside the occupied volume: {empty} voxels inside the box are free")

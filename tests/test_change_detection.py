@@ -369,3 +369,38 @@ def test_relearn_forgets_and_learns_the_new_cell(floors):
         det.learn(finish(rearranged, rng))
     res = det.classify(finish(rearranged, rng, gain_field(rng), jitter(rng)))
     assert res.count(FOREGROUND) <= 0.001 * res.labels.size
+
+
+# ----------------------------------------------------------- the simulator's issue-12 scenes
+
+def test_sim_test_pieces_are_seen_and_never_shadow():
+    """assys.sim detection scenes (cylinders of 70 / 200 mm in the floor's grey, dark or light,
+    random floors with paint, lamps with cast shadows, exposure fields, jitter), scored against
+    the renderer's exact per-pixel truth; the background is learnt from the same cell without
+    the test piece (other exposures and jitter). Seeded subset; the full run is in
+    docs/change-detection.md."""
+    from dataclasses import replace
+
+    from assys.sim.scenarios_perception import detection_scene, with_frame_effects
+
+    cameras = default_rig().cameras
+    cameras = list(cameras.values()) if isinstance(cameras, dict) else list(cameras)
+    ren = Renderer(cameras, RenderOptions(noise_sigma=2.0), seed=0)
+    for i in range(3):
+        rng = np.random.default_rng([7, i])
+        scene = detection_scene(rng)
+        empty = replace(scene, obstacles=())
+        dets = [ChangeDetector((H, W)) for _ in cameras]
+        for _ in range(dets[0].config.learn_frames):
+            frame_scene = replace(with_frame_effects(empty, rng), exposure=None)
+            for c, det in enumerate(dets):
+                det.learn(ren.render(frame_scene, c))
+        for c, det in enumerate(dets):
+            truth = ren.view_truth(scene, c)
+            res = det.classify(ren.render(scene, c))
+            core = eroded(truth.obstacle, 2)
+            if not core.any():
+                continue
+            seen = np.mean(res.labels[core] != BACKGROUND)
+            assert seen >= 0.99, f"scene {i} cam {c}: {100 * seen:.2f} % of the test piece seen"
+            assert not np.any(res.labels[core] == SHADOW), f"scene {i} cam {c}: test piece pixels SHADOW"

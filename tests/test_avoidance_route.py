@@ -276,3 +276,20 @@ def test_engine_inputs_are_the_documented_box_frame_geometry():
                           abs(u[0]) - hx, abs(u[1]) - hy, u[2] - hz, gap, line_gap] + ways
         seen_box += 1
     assert seen_box > 500 and seen_free > 500
+
+
+def test_per_step_calls_take_tuples_fast_and_other_sequences_the_same_way():
+    model = ClearanceModel([Box((800.0, 0.0, 100.0), (200.0, 200.0, 200.0))], Tool(), 20.0, Workspace())
+    q = (0.0, 1.0, 0.0, 0.0)
+    a = model.motion_is_clear((600.0, 300.0, 400.0), q, (620.0, 310.0, 390.0), q)
+    assert a == model.motion_is_clear([600, 300, 400], np.array(q), np.array([620.0, 310.0, 390.0]), list(q))
+    assert a == (True, "")
+    view = _core.RouteView(model, 400.0, 10.0, _FAR)
+    assert view.inputs((600.0, 0.0, 100.0), (1000.0, 0.0, 100.0)) == view.inputs([600, 0, 100], np.array([1000.0, 0, 100]))
+    assert _core.quat_rotate_towards(q, (0.0, 0.3, -0.9), 0.2) == _core.quat_rotate_towards([0, 1, 0, 0], [0, 0.3, -0.9], 0.2)
+    with pytest.raises(TypeError, match="p0 must be 3 numbers"):
+        model.motion_is_clear((1.0, 2.0), q, (1.0, 2.0, 3.0), q)
+    with pytest.raises(TypeError, match="goal must be 3 numbers"):
+        view.inputs((1.0, 2.0, 3.0), "abc")
+    with pytest.raises(TypeError, match="q must be 4 numbers"):
+        _core.quat_rotate_towards((1.0, 0.0, 0.0), (0.0, 0.0, -1.0), 0.1)

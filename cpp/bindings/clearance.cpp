@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "assys/clearance.hpp"
+#include "tuple_args.hpp"
 
 namespace py = pybind11;
 
@@ -44,14 +45,20 @@ void register_clearance(py::module_& m) {
            py::arg("wrist_offset_mm"))
       .def(
           "motion_is_clear",
-          [](const assys::ClearanceModel& self, const assys::Vec3& p0, const assys::Quat& q0, const assys::Vec3& p1,
-             const assys::Quat& q1, double resolution_mm, int max_evaluations) {
+          [](const assys::ClearanceModel& self, py::handle p0_arg, py::handle q0_arg, py::handle p1_arg,
+             py::handle q1_arg, double resolution_mm, int max_evaluations) -> py::tuple {
+            // called several times per planner step: tuples of floats are read directly
+            const assys::Vec3 p0 = assys_bindings::floatsArg<3>(p0_arg, "p0");
+            const assys::Quat q0 = assys_bindings::floatsArg<4>(q0_arg, "q0");
+            const assys::Vec3 p1 = assys_bindings::floatsArg<3>(p1_arg, "p1");
+            const assys::Quat q1 = assys_bindings::floatsArg<4>(q1_arg, "q1");
             assys::MotionCertificate r;
             {
               py::gil_scoped_release nogil;
               r = self.motionIsClear(p0, q0, p1, q1, resolution_mm, max_evaluations);
             }
-            return py::make_tuple(r.clear, r.reason);
+            if (r.clear) return py::make_tuple(true, py::str());
+            return py::make_tuple(false, r.reason);
           },
           py::arg("p0"), py::arg("q0"), py::arg("p1"), py::arg("q1"), py::arg("resolution_mm") = 0.02,
           py::arg("max_evaluations") = 4000,

@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "assys/route.hpp"
+#include "tuple_args.hpp"
 
 namespace py = pybind11;
 
@@ -32,11 +33,19 @@ class RouteView {
   }
 
   // (k, the 14 engine inputs in the planner's order): k = -1 without a governing box
-  py::tuple inputs(const assys::Vec3& p, const assys::Vec3& goal) const {
+  py::tuple inputs(py::handle p_arg, py::handle goal_arg) const {
+    const assys::Vec3 p = assys_bindings::floatsArg<3>(p_arg, "p");
+    const assys::Vec3 goal = assys_bindings::floatsArg<3>(goal_arg, "goal");
     const assys::GoverningView v = assys::governingView(model_, corner_ok_, p, goal, influence_, slack_);
     const auto x = assys::engineInputs(v, p, goal, far_);
-    return py::make_tuple(v.box, x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11], x[12],
-                          x[13]);
+    py::tuple out(15);  // (k, the 14 inputs), filled directly: called every planner step
+    out[0] = py::int_(v.box);
+    for (size_t i = 0; i < 14; ++i) {
+      PyObject* f = PyFloat_FromDouble(x[i]);
+      if (f == nullptr) throw py::error_already_set();
+      PyTuple_SET_ITEM(out.ptr(), static_cast<Py_ssize_t>(i + 1), f);
+    }
+    return out;
   }
 
   const std::vector<std::array<bool, 4>>& cornerOk() const { return corner_ok_; }
@@ -82,9 +91,12 @@ void register_route(py::module_& m) {
 
   m.def(
       "quat_rotate_towards",
-      [](const assys::Quat& q, const assys::Vec3& target_dir, double max_angle_rad) {
-        const assys::Quat r = assys::quatRotateTowards(q, target_dir, max_angle_rad);
-        return py::make_tuple(r[0], r[1], r[2], r[3]);
+      [](py::handle q_arg, py::handle target_arg, double max_angle_rad) {
+        const assys::Quat r = assys::quatRotateTowards(assys_bindings::floatsArg<4>(q_arg, "q"),
+                                                       assys_bindings::floatsArg<3>(target_arg, "target_dir"),
+                                                       max_angle_rad);
+        const double row[4] = {r[0], r[1], r[2], r[3]};
+        return assys_bindings::floatsTuple(row);
       },
       py::arg("q"), py::arg("target_dir"), py::arg("max_angle_rad"),
       "assys.transforms.quat_rotate_towards in C++ (the same numbers; the planner's inner loop).");

@@ -330,6 +330,8 @@ OccupancyGrid::OccupancyGrid(std::vector<CameraModel> cameras, const OccupancyCo
   const int64_t n_blocks = int64_t(blocks_.x()) * blocks_.y() * blocks_.z();
   block_pixel_.assign(cameras_.size(), std::vector<int32_t>(n_blocks, -1));
   block_threshold_.assign(cameras_.size(), std::vector<uint32_t>(n_blocks, 0));
+  block_reject_.assign(cameras_.size(), std::vector<uint32_t>(n_blocks, 0));
+  uint32_t max_reject_threshold = 0;
   const double max_block_thr = kMaxDiscPx * kMaxDiscPx;
   uint32_t max_block_threshold = 0;
   for (size_t c = 0; c < cameras_.size(); ++c) {
@@ -357,14 +359,16 @@ OccupancyGrid::OccupancyGrid(std::vector<CameraModel> cameras, const OccupancyCo
               }
           if (!all_in_view) continue;
           const double pbx = std::floor(sx / n + 0.5), pby = std::floor(sy / n + 0.5);
-          double need = 0;
+          double need = 0, spread = 0;
           for (int ix = bx * kBlock; ix < x1; ++ix)
             for (int iy = by * kBlock; iy < y1; ++iy)
               for (int iz = bz * kBlock; iz < z1; ++iz) {
                 const int64_t v = flatIndex(ix, iy, iz);
                 const int32_t p = pixelIndex(static_cast<int>(c), v);
-                const double reach = std::hypot(p % W - pbx, p / W - pby) + std::sqrt(double(squaredThreshold(static_cast<int>(c), v)));
+                const double offset = std::hypot(p % W - pbx, p / W - pby);
+                const double reach = offset + std::sqrt(double(squaredThreshold(static_cast<int>(c), v)));
                 need = std::max(need, reach * reach);
+                spread = std::max(spread, offset);
               }
           need = std::ceil(need + 1e-6);
           if (need > max_block_thr) continue;
@@ -376,10 +380,18 @@ OccupancyGrid::OccupancyGrid(std::vector<CameraModel> cameras, const OccupancyCo
           block_pixel_[c][b] = (static_cast<int32_t>(pby) / kPool) * wc + static_cast<int32_t>(pbx) / kPool;
           block_threshold_[c][b] = static_cast<uint32_t>(std::floor(x_cells * x_cells + 1e-6));
           max_block_threshold = std::max(max_block_threshold, block_threshold_[c][b]);
+          // The converse, for skipping: every voxel pixel p_v lies within `spread` of p_b, so its
+          // cell is within (spread + 3 sqrt(2)) / 4 cells of P; if no cell that close holds a free
+          // pixel, every voxel of the block fails in this camera (D^2(p_v) = 0).
+          const double r_cells = (spread + 3.0 * std::sqrt(2.0)) / kPool;
+          block_reject_[c][b] = static_cast<uint32_t>(std::floor(r_cells * r_cells + 1e-6));
+          max_reject_threshold = std::max(max_reject_threshold, block_reject_[c][b]);
         }
   }
   block_saturation_ = static_cast<int>(std::floor(std::sqrt(double(max_block_threshold)))) + 1;
   while (int64_t(block_saturation_) * block_saturation_ <= max_block_threshold) ++block_saturation_;
+  reject_saturation_ = static_cast<int>(std::floor(std::sqrt(double(max_reject_threshold)))) + 1;
+  while (int64_t(reject_saturation_) * reject_saturation_ <= max_reject_threshold) ++reject_saturation_;
   saturation_px_ = static_cast<int>(std::floor(std::sqrt(double(max_threshold_all)))) + 1;
   while (int64_t(saturation_px_) * saturation_px_ <= max_threshold_all) ++saturation_px_;
   // Sub-blocks of 2x2x2 voxels, tested on the exact D^2 inside blocks that were not free. Same
@@ -464,6 +476,8 @@ void OccupancyGrid::update(const std::vector<cv::Mat>& labels, const std::vector
   thread_local std::vector<std::vector<uint16_t>> d2, d2_pooled;
   d2.resize(cameras_.size());
   d2_pooled.resize(cameras_.size());
+  thread_local std::vector<std::vector<uint16_t>> d2_pooled_free;  // cells to the nearest free pixel's cell
+  d2_pooled_free.resize(cameras_.size());
   std::vector<int> label_flags(cameras_.size(), 0);  // bit 0: some pixel free, bit 1: some FOREGROUND
   {
     thread_local std::vector<uint8_t> g;
@@ -474,18 +488,25 @@ void OccupancyGrid::update(const std::vector<cv::Mat>& labels, const std::vector
       // Not-free cells of the 4x4-pooled image, for the block test.
       const int W = l.cols, H = l.rows, wc = (W + kPool - 1) / kPool, hc = (H + kPool - 1) / kPool;
       cv::Mat pooled(hc, wc, CV_8UC1, cv::Scalar(0));
+      cv::Mat pooled_free(hc, wc, CV_8UC1, cv::Scalar(0));  // 1: the cell holds a free pixel
       for (int y = 0; y < H; ++y) {
         const uint8_t* row = l.ptr<uint8_t>(y);
         uint8_t* out = pooled.ptr<uint8_t>(y / kPool);
+        uint8_t* out_free = pooled_free.ptr<uint8_t>(y / kPool);
         int x = 0;
         for (int cx = 0; cx < W / kPool; ++cx, x += kPool) {
           uint32_t w;
           std::memcpy(&w, row + x, 4);
           out[cx] |= (w & 0x01010101u) != 0;
+          out_free[cx] |= (~w & 0x01010101u) != 0;
         }
-        for (; x < W; ++x) out[x / kPool] |= row[x] & 1;
+        for (; x < W; ++x) {
+          out[x / kPool] |= row[x] & 1;
+          out_free[x / kPool] |= ~row[x] & 1;
+        }
       }
       squaredDistanceToNotFree(pooled, static_cast<int>(c), block_saturation_, &g, &pad, &d2_pooled[c]);
+      squaredDistanceToNotFree(pooled_free, static_cast<int>(c), reject_saturation_, &g, &pad, &d2_pooled_free[c]);
     }
   }
   tm.distance_ms = msSince(t0);
@@ -536,7 +557,8 @@ void OccupancyGrid::update(const std::vector<cv::Mat>& labels, const std::vector
     std::vector<const uint32_t*> tabs(n_cams);
     std::vector<const uint16_t*> dists(n_cams), pooled(n_cams);
     std::vector<const int32_t*> bpix(n_cams);
-    std::vector<const uint32_t*> bthr(n_cams);
+    std::vector<const uint32_t*> bthr(n_cams), brej(n_cams);
+    std::vector<const uint16_t*> pooled_free(n_cams);
     std::vector<int> pshift(n_cams), tshift(n_cams);
     std::vector<uint32_t> mask(n_cams);
     for (size_t i = 0; i < n_cams; ++i) {
@@ -546,6 +568,8 @@ void OccupancyGrid::update(const std::vector<cv::Mat>& labels, const std::vector
       pooled[i] = d2_pooled[c].data();
       bpix[i] = block_pixel_[c].data();
       bthr[i] = block_threshold_[c].data();
+      brej[i] = block_reject_[c].data();
+      pooled_free[i] = d2_pooled_free[c].data();
       pshift[i] = pixel_shift_[c];
       tshift[i] = threshold_shift_[c];
       mask[i] = (1u << pixel_shift_[c]) - 1u;
@@ -553,15 +577,21 @@ void OccupancyGrid::update(const std::vector<cv::Mat>& labels, const std::vector
     // Block tests first, then one pass over the grid in memory order: spans of free blocks along
     // z are converted in one (vectorised) loop, the other voxels are tested one by one.
     const int64_t n_blocks = int64_t(blocks_.x()) * blocks_.y() * blocks_.z();
+    // block_free: 1 = proven free by some camera, 2 = every camera fails at every voxel (they all
+    // stay OCCUPIED without a test), 0 = test sub-blocks and voxels.
     std::vector<uint8_t> block_free(n_blocks, 0);
-    for (int64_t bk = 0; bk < n_blocks; ++bk)
+    for (int64_t bk = 0; bk < n_blocks; ++bk) {
+      bool all_fail = true;
       for (size_t c = 0; c < n_cams; ++c) {
         const int32_t p = bpix[c][bk];
         if (p >= 0 && pooled[c][p] > bthr[c][bk]) {
           block_free[bk] = 1;
           break;
         }
+        all_fail &= p >= 0 && pooled_free[c][p] > brej[c][bk];
       }
+      if (!block_free[bk] && all_fail) block_free[bk] = 2;
+    }
     uint8_t* st = state.data();
     // Voxel by voxel, cameras in turn, first proof wins. D^2 is read as uint8 when every value
     // fits (S^2 <= 255): a third of the cache footprint of the random reads.
@@ -613,9 +643,13 @@ void OccupancyGrid::update(const std::vector<cv::Mat>& labels, const std::vector
         const int64_t base = flatIndex(ix, iy, 0);
         const uint8_t* bf = block_free.data() + (int64_t(ix / kBlock) * blocks_.y() + iy / kBlock) * blocks_.z();
         for (int bz = 0; bz < blocks_.z();) {
+          if (bf[bz] == 2) {
+            ++bz;
+            continue;
+          }
           if (bf[bz]) {
             int bz_end = bz + 1;
-            while (bz_end < blocks_.z() && bf[bz_end]) ++bz_end;
+            while (bz_end < blocks_.z() && bf[bz_end] == 1) ++bz_end;
             uint8_t* span = st + base + bz * kBlock;
             const int len = std::min(nz, bz_end * kBlock) - bz * kBlock;
             for (int k = 0; k < len; ++k) span[k] = span[k] == kOccupied ? kFree : span[k];

@@ -177,6 +177,10 @@ class OccupancyGrid {
   Eigen::Vector3i blocks_ = Eigen::Vector3i::Zero();
   std::vector<std::vector<int32_t>> block_pixel_;
   std::vector<std::vector<uint32_t>> block_threshold_;
+  // Per camera and block: squared radius in cells within which no cell may hold a free pixel
+  // for every voxel of the block to fail in that camera (blocks inside silhouettes skip tests).
+  std::vector<std::vector<uint32_t>> block_reject_;
+  int reject_saturation_ = 1;
   // Sub-blocks of 2x2x2 voxels, per camera, packed like the voxel table (exact D^2).
   Eigen::Vector3i sub_blocks_ = Eigen::Vector3i::Zero();
   std::vector<std::vector<uint32_t>> sub_block_table_;

@@ -286,6 +286,7 @@ void ChangeDetector::relearn() {
   mean_.release();
   prev_labels_.release();
   gain_full_.release();
+  gain_hint_ = 1.0;
 }
 
 void ChangeDetector::checkFrame(const cv::Mat& frame, const char* what) const {
@@ -373,7 +374,11 @@ void ChangeDetector::gainField(const cv::Mat& frame, const cv::Mat& unknown, Cha
   const int n_cells = gx * gy;
   cell_ratios_.resize(static_cast<size_t>(n_cells) * 3);
   const float sat = static_cast<float>(config_.saturation_level);
-  auto sample = [&](bool use_labels) {
+  // bmax: background values at or above it are not sampled. Excluding pixels whose *frame* value
+  // is clipped would bias the ratio low (bright pixels with a high ratio drop out first; on a light
+  // floor under a raised exposure the whole floor became FOREGROUND), so the cut is on the
+  // background, at the level that the expected gain would clip.
+  auto sample = [&](bool use_labels, float bmax) {
     for (auto& v : cell_ratios_) v.clear();
     int total = 0;
     for (int y = stride / 2; y < rows_; y += stride) {
@@ -388,7 +393,7 @@ void ChangeDetector::gainField(const cv::Mat& frame, const cv::Mat& unknown, Cha
         const float* bp = b + 3 * x;
         const uint8_t* fp = f + 3 * x;
         // Ratios are meaningless on near-black or clipped pixels.
-        if (bp[0] < 8 || bp[1] < 8 || bp[2] < 8 || bp[0] >= sat || bp[1] >= sat || bp[2] >= sat ||
+        if (bp[0] < 8 || bp[1] < 8 || bp[2] < 8 || bp[0] >= bmax || bp[1] >= bmax || bp[2] >= bmax ||
             fp[0] >= sat || fp[1] >= sat || fp[2] >= sat)
           continue;
         const int cell = cy * gx + std::min(gx - 1, x * gx / cols_);
@@ -398,11 +403,31 @@ void ChangeDetector::gainField(const cv::Mat& frame, const cv::Mat& unknown, Cha
     }
     return total;
   };
-  int total = prev_labels_.empty() ? 0 : sample(true);
-  // Too few background pixels last frame (e.g. the camera was covered): sample everything; the
-  // medians and the robust fit still reject an obstacle that covers less than half a cell.
   const int min_cell = 16;
-  if (total < 8 * min_cell) total = sample(false);
+  auto sampleAll = [&](float bmax) {
+    int n = prev_labels_.empty() ? 0 : sample(true, bmax);
+    // Too few background pixels last frame (e.g. the camera was covered): sample everything; the
+    // medians and the robust fit still reject an obstacle that covers less than half a cell.
+    if (n < 8 * min_cell) n = sample(false, bmax);
+    return n;
+  };
+  // The highest channel gain, from a subsample of the ratios.
+  auto roughGain = [&]() {
+    double g = 0;
+    for (int c = 0; c < 3; ++c) {
+      rough_.clear();
+      for (int i = 0; i < n_cells; ++i) {
+        const auto& v = cell_ratios_[3 * i + c];
+        for (size_t j = 0; j < v.size(); j += 4) rough_.push_back(v[j]);
+      }
+      if (!rough_.empty()) g = std::max(g, medianOf(rough_));
+    }
+    return g;
+  };
+  const float margin = 1.1f;  // the field varies over the image: keep clear of clipping
+  int total = sampleAll(sat / static_cast<float>(margin * gain_hint_));
+  const double rough = roughGain();
+  if (rough > gain_hint_ * 1.02) total = sampleAll(sat / static_cast<float>(margin * rough));
   info.gain_samples = total;
 
   std::vector<double> grid_x(n_cells), grid_y(n_cells);
@@ -450,6 +475,7 @@ void ChangeDetector::gainField(const cv::Mat& frame, const cv::Mat& unknown, Cha
     for (int i = 0; i < n_cells; ++i) medians.push_back(info.gain_cells.at<cv::Vec3f>(i / gx, i % gx)[c]);
     info.gain_median[c] = medianOf(medians);
   }
+  gain_hint_ = std::max({info.gain_median[0], info.gain_median[1], info.gain_median[2]});
   // Cell values sit at the cell centres; resize's half-pixel convention interpolates exactly so.
   // The field is smooth (a cell is ~80 px), so a quarter-resolution copy looked up by nearest
   // neighbour differs from full-resolution interpolation by far less than the tolerances.

@@ -170,7 +170,9 @@ class ChangeDetector {
   std::vector<uint8_t> row_zero_;
   cv::Mat frame_planes_[3];
   cv::Mat sum_half_, sum_sq_half_;  // CV_64F half-res grey accumulators (noise of the structure test)
-  std::vector<std::vector<float>> cell_ratios_;  // per cell and channel: sampled frame/bg ratios
+  std::vector<std::vector<float>> cell_ratios_;
+  std::vector<float> rough_;
+  double gain_hint_ = 1.0;  // highest channel gain of the last frame (where sampling must stop)  // per cell and channel: sampled frame/bg ratios
 };
 
 }  // namespace assys

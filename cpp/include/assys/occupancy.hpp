@@ -33,7 +33,8 @@
 //      square meets the disc of radius r around u is BACKGROUND or SHADOW. Cameras are tried in
 //      turn (the one that proved the previous voxel first); a voxel proven free is not looked at
 //      again. Accelerated, with an identical result, by 4x4x4 blocks (tested on a 4x4-pooled
-//      not-free image) and 2x2x2 sub-blocks (exact D^2) whose discs hold all their voxels' discs.
+//      not-free image) and 2x2x2 sub-blocks (exact D^2) whose discs hold all their voxels' discs;
+//      blocks whose voxel pixels all lie in not-free regions of every camera skip the tests.
 //   4. Everything else OCCUPIED. evidence = number of cameras (in view) whose label at p is
 //      FOREGROUND, computed for OCCUPIED voxels (0 for FREE, ROBOT and BLIND ones).
 //   5. Clusters: 26-connected components of OCCUPIED voxels (union-find over z runs), each with

@@ -48,8 +48,9 @@
 //        obstacle that the camera can see, or of the arm, is FOREGROUND or UNKNOWN (never
 //        BACKGROUND / SHADOW); SHADOW is only given where the ray really reaches the background.
 //   (A2) Calibration is within its uncertainty: the true image of any point differs from the
-//        modelled one by at most margin_px (margin_px also absorbs the curvature of the lens
-//        distortion across one voxel disc, below 0.05 px for the cell's lenses at 20 mm voxels).
+//        modelled one by at most margin_px (margin_px would also absorb the curvature of the lens
+//        distortion across one voxel; on the cell's rig no point of 9x9 samples per face of 9,000
+//        random 20 mm voxels projected beyond the corner radius).
 //   (A3) The background surface (floor, fixtures learnt into the background model) lies behind
 //        the guarded volume along every ray: no static object inside the volume hides part of
 //        it. A background pixel proves its ray empty only up to that surface.

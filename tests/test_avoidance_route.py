@@ -293,3 +293,15 @@ def test_per_step_calls_take_tuples_fast_and_other_sequences_the_same_way():
         view.inputs((1.0, 2.0, 3.0), "abc")
     with pytest.raises(TypeError, match="q must be 4 numbers"):
         _core.quat_rotate_towards((1.0, 0.0, 0.0), (0.0, 0.0, -1.0), 0.1)
+
+
+def test_plan_arrays_take_lists_tuples_and_arrays_alike():
+    model = ClearanceModel([Box((800.0, 0.0, 100.0), (200.0, 200.0, 200.0))], Tool(), 20.0, Workspace())
+    pts = [(600.0 + 10 * i, 300.0, 400.0) for i in range(9)]
+    qs = [(0.0, 1.0, 0.0, 0.0)] * 9
+    a = _core.plan_arrays(model, pts, qs, 4)
+    b = _core.plan_arrays(model, tuple(pts), np.array(qs), 4)
+    assert all(np.array_equal(x, y) for x, y in zip(a[:5], b[:5])) and a[5] == b[5]
+    assert a[2].tolist() == [0, 4, 8]  # a straight line: every 4th waypoint and the last
+    with pytest.raises(TypeError, match="points must be a sequence"):
+        _core.plan_arrays(model, "abc", qs, 4)

@@ -112,8 +112,9 @@ void register_route(py::module_& m) {
 
   m.def(
       "plan_arrays",
-      [](const assys::ClearanceModel& model, const std::vector<assys::Vec3>& points,
-         const std::vector<assys::Quat>& quats, int decimation) {
+      [](const assys::ClearanceModel& model, py::handle points_arg, py::handle quats_arg, int decimation) {
+        const std::vector<assys::Vec3> points = assys_bindings::floatsRows<3>(points_arg, "points");
+        const std::vector<assys::Quat> quats = assys_bindings::floatsRows<4>(quats_arg, "quats");
         if (points.size() != quats.size() || points.empty())
           throw py::value_error("need one quaternion per point and at least one point, got " +
                                 std::to_string(quats.size()) + " quaternions for " + std::to_string(points.size()) +

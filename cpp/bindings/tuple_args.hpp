@@ -10,6 +10,7 @@
 
 #include <array>
 #include <string>
+#include <vector>
 
 namespace assys_bindings {
 
@@ -32,6 +33,25 @@ std::array<double, N> floatsArg(pybind11::handle h, const char* name) {
     throw pybind11::type_error(std::string(name) + " must be " + std::to_string(N) + " numbers, got " +
                                std::string(pybind11::repr(h)));
   }
+}
+
+// A list (or other sequence) of such points: each item as floatsArg.
+template <size_t N>
+std::vector<std::array<double, N>> floatsRows(pybind11::handle h, const char* name) {
+  std::vector<std::array<double, N>> out;
+  PyObject* o = h.ptr();
+  if (PyList_CheckExact(o)) {
+    const Py_ssize_t n = PyList_GET_SIZE(o);
+    out.reserve(static_cast<size_t>(n));
+    for (Py_ssize_t i = 0; i < n; ++i) out.push_back(floatsArg<N>(PyList_GET_ITEM(o, i), name));
+    return out;
+  }
+  if (!PySequence_Check(o) || PyUnicode_Check(o))
+    throw pybind11::type_error(std::string(name) + " must be a sequence of " + std::to_string(N) +
+                               "-number rows, got " + std::string(pybind11::repr(h)));
+  for (pybind11::handle item : pybind11::reinterpret_borrow<pybind11::sequence>(h))
+    out.push_back(floatsArg<N>(item, name));
+  return out;
 }
 
 // A tuple of Python floats built directly (py::make_tuple goes through a caster per item).

@@ -11,7 +11,7 @@ from dataclasses import replace
 import numpy as np, cv2
 from assys.sim import Renderer, RenderOptions, default_rig
 from assys.sim.scenarios_perception import detection_scene, empty_scene, with_frame_effects
-from assys.perception.change import *
+from assys.perception.change import BACKGROUND, FOREGROUND, SHADOW, ChangeDetector
 N = int(sys.argv[1]) if len(sys.argv) > 1 else 10
 rig = default_rig(); cams = rig.cameras; cams = list(cams.values()) if isinstance(cams, dict) else list(cams)
 ren = Renderer(cams, RenderOptions(noise_sigma=2.0), seed=0)

@@ -4,8 +4,9 @@ Prints, for seeded suite scenes (assys.avoidance.scenarios):
 * median wall time (and this thread's CPU time) of a full plan (fuzzy steps + certificates +
   decimation) for 1, 2 and 3 boxes, against the previous implementation measured in the same run, interleaved scene by
   scene: the pure-Python clearance certificate of commit ``--baseline`` (default 0a3c4b2, the
-  last commit before the planner used the C++ certificate), imported from ``git archive`` of
-  that commit into a temporary package; also the same start and goal planned without obstacles;
+  last commit before the planner used the C++ certificate and the C++ route geometry,
+  ``cpp/include/assys/route.hpp``), imported from ``git archive`` of that commit into a temporary
+  package; also the same start and goal planned without obstacles;
 * plan identity: whether every plan of the benchmark scenes (and with ``--identity N`` of the
   first N suite scenes) equals the baseline's field by field (waypoints, commands, increments,
   rotations, reached, reason, minimum clearance, step counts);

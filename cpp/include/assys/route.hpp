@@ -22,7 +22,7 @@
 // nearly always correctly rounded (compensated sums of exact squares, CPython 3.10+), unlike a
 // plain sqrt(x*x + y*y): pythonNorm here is a correctly rounded norm of its own (double-double
 // sum of squares, one Newton correction of the square root); the two agree wherever both are
-// correctly rounded (tests/test_avoidance_route.py compares them on 10^6 planner-like values).
+// correctly rounded (tests/test_avoidance_route.py compares them on 10^5 random pairs and triples).
 // Python's float % is fmod moved into the divisor's sign (pythonMod). Python's sum() of floats
 // is a plain left-to-right sum up to CPython 3.11 (3.12 compensates it): the taut lengths here
 // follow 3.11. x**2 is libm pow (called, not folded into x*x).

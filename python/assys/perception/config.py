@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..config_tables import check_known_keys, dataclass_keys
+from ..config_tables import check_fields, check_known_keys, dataclass_keys
 from .box_fit import BoxFitConfig
 
 __all__ = ["PerceptionConfig"]
@@ -106,15 +106,9 @@ class PerceptionConfig:
     box_fit: BoxFitConfig = field(default_factory=BoxFitConfig)
 
     def __post_init__(self):
-        if self.still_frames < 1 or self.background_frames < 1 or self.adapt_every < 1:
-            raise ValueError("still_frames, background_frames and adapt_every must be >= 1")
-        if self.match_tol_px <= 0 or self.max_reprojection_px <= 0 or self.voxel_mm <= 0:
-            raise ValueError("match_tol_px, max_reprojection_px and voxel_mm must be > 0")
-        if self.min_cluster_volume_mm3 <= 0:
-            raise ValueError(f"min_cluster_volume_mm3 must be > 0, got {self.min_cluster_volume_mm3}")
-        if self.calib_shift_mm < 0 or self.calib_angle_deg < 0:
-            raise ValueError(f"calib_shift_mm and calib_angle_deg must be >= 0, got "
-                             f"{self.calib_shift_mm}, {self.calib_angle_deg}")
+        check_fields(self, positive=("match_tol_px", "max_reprojection_px", "voxel_mm", "min_cluster_volume_mm3"),
+                     non_negative=("calib_shift_mm", "calib_angle_deg"),
+                     integers=("still_frames", "background_frames", "adapt_every"))
         if not isinstance(self.change, dict):
             raise ValueError(f"change must be a table of ChangeConfig fields, got {type(self.change).__name__}")
         for lo_name, hi_name in (("workspace_min_mm", "workspace_max_mm"), ("guarded_min_mm", "guarded_max_mm")):

@@ -42,6 +42,7 @@ using Image = py::array_t<uint8_t, py::array::c_style>;
   X(shadow_min_factor)         \
   X(shadow_max_factor)         \
   X(shadow_support)            \
+  X(shadow_coarse_radius)      \
   X(shadow_fg_margin_px)       \
   X(saturation_level)          \
   X(adapt_rate)                \

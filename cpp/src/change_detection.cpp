@@ -43,6 +43,24 @@ double medianOf(std::vector<float>& v) {
   return v[mid];
 }
 
+// A cell's gain from its sampled frame / background ratios, robust to a cast shadow covering up to
+// about 70 % of the cell: shadows only darken, so the lit floor is the upper mode. The median of
+// the ratios within +-10 % of the 70th percentile: the plain median when the cell is lit (its
+// ratios spread by a few % only; the window then holds nearly all of them), the lit mode when a
+// shadow darker than 0.9 covers part of it. (The median alone took a shadow over most of a cell
+// for an exposure drop, and the lit floor then turned FOREGROUND: up to 40 % of a view.)
+double litMode(std::vector<float>& v) {
+  const size_t q = std::min(v.size() - 1, (v.size() * 7) / 10);
+  std::nth_element(v.begin(), v.begin() + q, v.end());
+  const float upper = v[q], lo = 0.9f * upper, hi = 1.1f * upper;
+  size_t n = 0;
+  for (float r : v)
+    if (r >= lo && r <= hi) v[n++] = r;
+  const size_t mid = n / 2;
+  std::nth_element(v.begin(), v.begin() + mid, v.begin() + n);
+  return v[mid];
+}
+
 // Robust fit of log gains on the cell grid: quadratic in normalised (x, y) by iteratively
 // reweighted least squares (Tukey biweight) started from the median; constant when few cells.
 // @param values  log gains of the valid cells; @param xs, ys  cell centres in [-1, 1]
@@ -52,7 +70,13 @@ std::vector<double> robustQuadraticFit(const std::vector<double>& values, const 
                                        const std::vector<double>& grid_y) {
   const size_t n = values.size();
   std::vector<float> tmp(values.begin(), values.end());
-  const double med = medianOf(tmp);
+  // Started from the 70th percentile of the cells, not their median: cast shadows only darken, so
+  // when shadowed cells are the majority (a shadow over most of the view) the fit still locks on
+  // to the lit ones (the Tukey scale below then rejects the shadowed cells); an exposure field of
+  // +-10 % lies well inside that scale, so the fit converges to the same field as from the median.
+  const size_t q70 = std::min(tmp.size() - 1, (tmp.size() * 7) / 10);
+  std::nth_element(tmp.begin(), tmp.begin() + q70, tmp.end());
+  const double med = tmp[q70];
   double coef[6] = {med, 0, 0, 0, 0, 0};
   const int n_terms = n >= 12 ? 6 : 1;
   auto basis = [](double x, double y, double* b) {
@@ -260,6 +284,7 @@ void ChangeConfig::validate() const {
   requireRange("shadow_min_factor", shadow_min_factor, 0.0, 1.0);
   requireRange("shadow_max_factor", shadow_max_factor, shadow_min_factor, 1.0);
   requireRange("shadow_support", shadow_support, 0.05, 1.0);
+  requireRange("shadow_coarse_radius", shadow_coarse_radius, 0, 32);
   requireRange("shadow_fg_margin_px", shadow_fg_margin_px, 0, 64);
   requireRange("saturation_level", saturation_level, 1, 256);
   requireRange("adapt_rate", adapt_rate, 0.0, 1.0);
@@ -367,6 +392,11 @@ void ChangeDetector::buildModel(bool from_sums) {
   windowMoments(bg_half_, bg_half_, config_.window_radius, bg_mu_, sq, cross, moments_scratch_);
   bg_var_ = sq - bg_mu_.mul(bg_mu_);
   cv::max(bg_var_, 0.0, bg_var_);
+  if (config_.shadow_coarse_radius > 0) {
+    windowMoments(bg_half_, bg_half_, config_.shadow_coarse_radius, bgc_mu_, sq, cross, moments_scratch_);
+    bgc_var_ = sq - bgc_mu_.mul(bgc_mu_);
+    cv::max(bgc_var_, 0.0, bgc_var_);
+  }
 }
 
 void ChangeDetector::gainField(const cv::Mat& frame, const cv::Mat& unknown, ChangeInfo& info) {
@@ -446,7 +476,7 @@ void ChangeDetector::gainField(const cv::Mat& frame, const cv::Mat& unknown, Cha
     for (int i = 0; i < n_cells; ++i) {
       auto& v = cell_ratios_[3 * i + c];
       if (static_cast<int>(v.size()) < min_cell) continue;
-      cell_log[i] = std::log(std::max(1e-3, medianOf(v)));
+      cell_log[i] = std::log(std::max(1e-3, litMode(v)));
       has[i] = true;
       values.push_back(cell_log[i]);
       xs.push_back(grid_x[i]);
@@ -631,11 +661,55 @@ void ChangeDetector::classify(const cv::Mat& frame_bgr, const cv::Mat& unknown_m
   // the floor's texture), while requiring all of them left a real shadow speckled wherever the
   // floor's texture is locally too weak to judge.
   const cv::Mat kernel = cv::getStructuringElement(cv::MORPH_RECT, ks);
+  const int support = static_cast<int>(std::ceil(config_.shadow_support * k * k));
+  const bool coarse = config_.shadows && config_.shadow_coarse_radius > 0;
+  if (coarse) {
+    // Coarse shadow windows (see ChangeConfig::shadow_coarse_radius), before the fine flags are
+    // dilated: a coarse candidate's own fine window must be unchanged with its factor in range.
+    windowMoments(f_half_, bg_half_, config_.shadow_coarse_radius, fc_mu_, fc_sq_, fc_cross_, moments_scratch_);
+    coarse_ok_.create(hr, hc, CV_8UC1);
+    const float sh_tex2 = static_cast<float>(config_.shadow_texture_noise_k * config_.shadow_texture_noise_k *
+                                             noise_half_ * noise_half_);
+    const float sh_ncc2 = static_cast<float>(config_.shadow_ncc_min * config_.shadow_ncc_min);
+    const float lo2 = static_cast<float>(config_.cv_ratio_min * config_.cv_ratio_min);
+    const float hi2 = static_cast<float>(config_.cv_ratio_max * config_.cv_ratio_max);
+    const float rmin = static_cast<float>(config_.shadow_min_factor);
+    const float rmax = static_cast<float>(config_.shadow_max_factor);
+    for (int y = 0; y < hr; ++y) {
+      const float* mf = fc_mu_.ptr<float>(y);
+      const float* sf = fc_sq_.ptr<float>(y);
+      const float* cr = fc_cross_.ptr<float>(y);
+      const float* mb = bgc_mu_.ptr<float>(y);
+      const float* vb = bgc_var_.ptr<float>(y);
+      const float* gg = gain_half_grey_.ptr<float>(y);
+      const float* rho = rho_half_.ptr<float>(y);
+      const uint8_t* flag = struct_flag_.ptr<uint8_t>(y);
+      uint8_t* ok = coarse_ok_.ptr<uint8_t>(y);
+      for (int x = 0; x < hc; ++x) {
+        const float mu_b = std::max(mb[x], 1.0f);
+        const float mu_f = std::max(mf[x], 0.5f);
+        const float var_f = std::max(sf[x] - mf[x] * mf[x], 0.0f);
+        const float var_b = vb[x];
+        const float r = mu_f / (gg[x] * mu_b);
+        const float cov = cr[x] - mf[x] * mb[x];
+        const bool ncc = (cov >= 0) & (cov * cov >= sh_ncc2 * var_f * var_b);
+        const float lhs = var_f * mu_b * mu_b, rhs = var_b * mu_f * mu_f;
+        const bool cv_ok = (lhs >= lo2 * rhs) & (lhs <= hi2 * rhs);
+        ok[x] = static_cast<uint8_t>((flag[x] == 0) & (rho[x] >= rmin) & (rho[x] <= rmax) & (r >= rmin) &
+                                     (r <= rmax) & ncc & cv_ok & (r * r * var_b >= sh_tex2) & (var_f >= sh_tex2));
+      }
+    }
+  }
   cv::dilate(struct_flag_, struct_flag_, kernel);
   cv::boxFilter(shadow_ok_, shadow_count_, CV_8U, ks, cv::Point(-1, -1), false, cv::BORDER_CONSTANT);
-  const int support = static_cast<int>(std::ceil(config_.shadow_support * k * k));
   cv::compare(shadow_count_, support, shadow_count_, cv::CMP_GE);
   cv::bitwise_and(shadow_ok_, shadow_count_, shadow_ok_);  // and the pixel's own window
+  if (coarse) {
+    cv::boxFilter(coarse_ok_, coarse_count_, CV_8U, ks, cv::Point(-1, -1), false, cv::BORDER_CONSTANT);
+    cv::compare(coarse_count_, support, coarse_count_, cv::CMP_GE);
+    cv::bitwise_and(coarse_ok_, coarse_count_, coarse_ok_);
+    cv::bitwise_or(shadow_ok_, coarse_ok_, shadow_ok_);
+  }
   info.timings.structure_ms = msSince(t1);
 
   // ---- colour test and labels, full resolution ----------------------------------------------

@@ -89,6 +89,14 @@ struct ChangeConfig {
   double shadow_max_factor = 0.95;
   // ... and at least this fraction of the windows containing the pixel are such shadow windows.
   double shadow_support = 0.5;
+  // Second, coarse scale for shadows on plain floor: windows of (2 * shadow_coarse_radius + 1)^2
+  // half-res px (0 = off). Where the fine windows are too plain to judge (or too few of them are
+  // confident) a darker pixel may still be SHADOW if its own fine window is unchanged with a
+  // factor in range, its own coarse window passes the shadow test (texture visible, ZNCC, sigma/mu
+  // ratio) and at least shadow_support of the coarse windows centred in its fine window do.
+  // Larger-scale floor structure (stains, grain clusters) then confirms the shadow; a uniform
+  // surface has no texture to correlate and a step (an object's outline) breaks the correlation.
+  int shadow_coarse_radius = 5;
   // Shadow within this distance (px) of FOREGROUND is FOREGROUND (see classify()).
   int shadow_fg_margin_px = 2;
   // Saturation: a pixel >= saturation_level in a channel whose expected value is also >= it is
@@ -159,11 +167,13 @@ class ChangeDetector {
   cv::Mat env_min_[3], env_max_[3];  // CV_8U planes (B, G, R): 3x3 envelope of the mean
   cv::Mat bg_half_;            // CV_32F half-res grey background
   cv::Mat bg_mu_, bg_var_;     // CV_32F window mean / variance of bg_half_
+  cv::Mat bgc_mu_, bgc_var_;   // the same over the coarse shadow windows (shadow_coarse_radius)
   cv::Mat prev_labels_;        // CV_8UC1 labels of the previous classify (gain sampling)
   cv::Vec3d noise_{2.0, 2.0, 2.0};
   double noise_half_ = 1.0;    // noise of the half-res grey image
   // Scratch buffers reused frame to frame (no allocation in the steady state).
   cv::Mat gain_full_ /* quarter resolution, CV_32FC3 */, gain_half_grey_, grey_, f_half_, f_mu_, f_sq_, f_cross_, tmp_;
+  cv::Mat fc_mu_, fc_sq_, fc_cross_, coarse_ok_, coarse_count_;
   cv::Mat struct_flag_, shadow_ok_, shadow_count_, rho_half_, near_fg_;
   cv::Mat adapt_block_, adapt_src_, adapt_gain_;
   std::vector<float> row_gain_, moments_scratch_;

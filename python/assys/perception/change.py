@@ -78,6 +78,7 @@ class ChangeConfig:
     shadow_min_factor: float = 0.3
     shadow_max_factor: float = 0.95
     shadow_support: float = 0.5
+    shadow_coarse_radius: int = 5
     shadow_fg_margin_px: int = 2
     saturation_level: int = 250
     adapt_rate: float = 0.02

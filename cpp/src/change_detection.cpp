@@ -685,7 +685,40 @@ void ChangeDetector::classify(const cv::Mat& frame_bgr, const cv::Mat& unknown_m
       const float* rho = rho_half_.ptr<float>(y);
       const uint8_t* flag = struct_flag_.ptr<uint8_t>(y);
       uint8_t* ok = coarse_ok_.ptr<uint8_t>(y);
-      for (int x = 0; x < hc; ++x) {
+      int x = 0;
+#if CV_SIMD128
+      {
+        // The same arithmetic as the scalar loop below, eight windows at a time.
+        using namespace cv;
+        const v_float32x4 one = v_setall_f32(1.0f), half = v_setall_f32(0.5f), zero = v_setzero_f32();
+        const v_float32x4 vsh_tex2 = v_setall_f32(sh_tex2), vsh_ncc2 = v_setall_f32(sh_ncc2);
+        const v_float32x4 vlo2 = v_setall_f32(lo2), vhi2 = v_setall_f32(hi2);
+        const v_float32x4 vrmin = v_setall_f32(rmin), vrmax = v_setall_f32(rmax);
+        for (; x + 8 <= hc; x += 8) {
+          v_int32x4 ok_i[2];
+          for (int j = 0; j < 2; ++j) {
+            const int i = x + 4 * j;
+            const v_float32x4 mfv = v_load(mf + i), mbv = v_load(mb + i);
+            const v_float32x4 mu_b = v_max(mbv, one), mu_f = v_max(mfv, half);
+            const v_float32x4 var_f = v_max(v_load(sf + i) - mfv * mfv, zero);
+            const v_float32x4 var_b = v_load(vb + i);
+            const v_float32x4 r = mu_f / (v_load(gg + i) * mu_b);
+            const v_float32x4 rf = v_load(rho + i);
+            const v_float32x4 cov = v_load(cr + i) - mfv * mbv;
+            const v_float32x4 ncc = (cov >= zero) & (cov * cov >= vsh_ncc2 * (var_f * var_b));
+            const v_float32x4 lhs = var_f * mu_b * mu_b, rhs = var_b * mu_f * mu_f;
+            const v_float32x4 cv_ok = (lhs >= vlo2 * rhs) & (lhs <= vhi2 * rhs);
+            ok_i[j] = v_reinterpret_as_s32((rf >= vrmin) & (rf <= vrmax) & (r >= vrmin) & (r <= vrmax) & ncc &
+                                           cv_ok & (r * r * var_b >= vsh_tex2) & (var_f >= vsh_tex2));
+          }
+          const v_int16x8 o16 = v_pack(ok_i[0], ok_i[1]);
+          const v_uint8x16 o8 = v_reinterpret_as_u8(v_pack(o16, o16)) & v_setall_u8(1);
+          const v_uint8x16 unflagged = v_load_low(flag + x) == v_setzero_u8();
+          v_store_low(ok + x, o8 & unflagged);
+        }
+      }
+#endif
+      for (; x < hc; ++x) {
         const float mu_b = std::max(mb[x], 1.0f);
         const float mu_f = std::max(mf[x], 0.5f);
         const float var_f = std::max(sf[x] - mf[x] * mf[x], 0.0f);

@@ -11,12 +11,15 @@ DEMO_DURATION ?= 60
 # Debian packages the build, the tests and the benchmarks need.
 APT_PACKAGES := cmake g++ make pkg-config \
   libopencv-core-dev libopencv-imgproc-dev libopencv-calib3d-dev libeigen3-dev \
-  libgtest-dev libbenchmark-dev chromium
+  libgtest-dev libbenchmark-dev chromium clang-format
 # Python packages installed into the venv before the no-isolation build.
 PIP_BUILD := scikit-build-core>=0.10 pybind11>=2.12 numpy opencv-python-headless
+# The linter, pinned so that every machine formats alike.
+RUFF := ruff==0.17.7
+CPP_FILES = $(shell git ls-files 'cpp/*.cpp' 'cpp/*.hpp' 'bench/cpp/*.cpp' 2>/dev/null)
 CORE_SOURCES := CMakeLists.txt pyproject.toml $(shell find cpp bench/cpp -type f 2>/dev/null)
 
-.PHONY: demo test bench build deps clean stubs acceptance
+.PHONY: demo test lint format bench build deps clean stubs acceptance
 
 demo: build
 	$(VENV)/bin/assys demo --headless --duration $(DEMO_DURATION)
@@ -24,6 +27,21 @@ demo: build
 test: build
 	ctest --test-dir $(BUILD_DIR) --output-on-failure
 	$(PY) -m pytest -q
+
+# ruff (lint + format check) and clang-format over the tree; `make format` rewrites in place.
+lint: $(STAMPS)/lint-tools
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	clang-format --dry-run --Werror $(CPP_FILES)
+
+format: $(STAMPS)/lint-tools
+	$(VENV)/bin/ruff check --fix .
+	$(VENV)/bin/ruff format .
+	clang-format -i $(CPP_FILES)
+
+$(STAMPS)/lint-tools: $(STAMPS)/venv
+	$(VENV)/bin/ruff --version 2>/dev/null | grep -q "$(subst ruff==,,$(RUFF))" || $(PY) -m pip install -q "$(RUFF)"
+	@touch $@
 
 bench: build
 	bash bench/run_all.sh

@@ -31,10 +31,12 @@ def bounds_met(suite: str, s: dict) -> list:
         missed.append(f"{s['failed_cases']} of {s['cases']} cases failed (bound: none)")
     if suite == "empty" and s["sets"] != s["cases"] * acc.EMPTY_SETS_PER_CASE:
         missed.append(f"{s['sets']} sets judged of {s['cases'] * acc.EMPTY_SETS_PER_CASE}")
-    if suite == "detection" and not (s["placements"] == s["cases"] * acc.PLACEMENTS_PER_CASE
-                                     and s["held"] == s["placements"]):
-        missed.append(f"held {s['held']}/{s['placements']} placements of {s['cases'] * acc.PLACEMENTS_PER_CASE} "
-                      f"(bound: 100 %)")
+    if suite == "detection" and not (
+        s["placements"] == s["cases"] * acc.PLACEMENTS_PER_CASE and s["held"] == s["placements"]
+    ):
+        missed.append(
+            f"held {s['held']}/{s['placements']} placements of {s['cases'] * acc.PLACEMENTS_PER_CASE} (bound: 100 %)"
+        )
     if suite == "empty" and s["holds"] != 0:
         missed.append(f"{s['holds']} holds in {s['sets']} empty sets (bound: 0)")
     if suite == "mixed":
@@ -59,21 +61,29 @@ def markdown(report: dict) -> str:
     for suite, s in report.items():
         if suite == "detection":
             per = ", ".join(f"{k[5:]} {v}" for k, v in s.items() if k.startswith("held "))
-            rows.append(f"| detection capability | held in 100 % of >= 1,000 placements | {s['held']}/{s['placements']} held ({per}) |")
+            rows.append(
+                f"| detection capability | held in 100 % of >= 1,000 placements | {s['held']}/{s['placements']} held ({per}) |"
+            )
         elif suite == "empty":
             rows.append(f"| empty cell | no hold in >= 1,000 sets | {s['holds']} holds in {s['sets']} sets |")
         elif suite == "mixed":
-            rows.append(f"| conservative occupancy | 100 % of >= 500 scenes (>= 100 non-box) | {s['conservative_ok']}/{s['scenes']} "
-                        f"scenes ({s['non_box_scenes']} non-box); over-estimate occupied/true volume median "
-                        f"{_f(s['overestimate_median'])}, p95 {_f(s['overestimate_p95'])} |")
+            rows.append(
+                f"| conservative occupancy | 100 % of >= 500 scenes (>= 100 non-box) | {s['conservative_ok']}/{s['scenes']} "
+                f"scenes ({s['non_box_scenes']} non-box); over-estimate occupied/true volume median "
+                f"{_f(s['overestimate_median'])}, p95 {_f(s['overestimate_p95'])} |"
+            )
             rows.append(f"| never a wrong box | 0 violations | {s['scenes'] - s['boxes_ok']} scenes with a violation |")
-            rows.append(f"| precise box accepted (plain/taped boxes, shadows) | >= 80 % | {s['precise_accepted']}/"
-                        f"{s['precise_eligible']}; top-corner error median {_f(s['precise_corner_err_median_mm'])} mm, "
-                        f"p95 {_f(s['precise_corner_err_p95_mm'])} mm, max {_f(s['precise_corner_err_max_mm'])} mm |")
+            rows.append(
+                f"| precise box accepted (plain/taped boxes, shadows) | >= 80 % | {s['precise_accepted']}/"
+                f"{s['precise_eligible']}; top-corner error median {_f(s['precise_corner_err_median_mm'])} mm, "
+                f"p95 {_f(s['precise_corner_err_p95_mm'])} mm, max {_f(s['precise_corner_err_max_mm'])} mm |"
+            )
         elif suite == "uncertainty":
-            rows.append(f"| uncertainty (poses off 2 mm / 0.1 deg) | true corner within 3 x uncertainty_mm in >= 99 % | "
-                        f"{s['within']}/{s['scored']} scored scenes (precise box in {s['scored']} of {s['scenes']}); "
-                        f"error/uncertainty median {_f(s['ratio_median'], 2)}, p99 {_f(s['ratio_p99'], 2)} |")
+            rows.append(
+                f"| uncertainty (poses off 2 mm / 0.1 deg) | true corner within 3 x uncertainty_mm in >= 99 % | "
+                f"{s['within']}/{s['scored']} scored scenes (precise box in {s['scored']} of {s['scenes']}); "
+                f"error/uncertainty median {_f(s['ratio_median'], 2)}, p99 {_f(s['ratio_p99'], 2)} |"
+            )
     return "\n".join(rows)
 
 
@@ -88,7 +98,9 @@ def main(argv=None) -> int:
     ap.add_argument("--subset", action="store_true", help="the make-test subset instead of the full sizes")
     ap.add_argument("--every", type=int, default=50, help="print a progress line every N cases")
     ap.add_argument("--json", type=Path, help="also write the figures to this file")
-    ap.add_argument("--jobs", type=int, default=1, help="cases run in this many processes (results do not depend on it)")
+    ap.add_argument(
+        "--jobs", type=int, default=1, help="cases run in this many processes (results do not depend on it)"
+    )
     args = ap.parse_args(argv)
     suites = args.suite or list(acc.SUITES)
     if args.seed is not None:

@@ -66,9 +66,20 @@ def _wall_and_cpu(fn, wall: list, cpu: list) -> None:
 
 def load_baseline(rev: str, into: Path):
     """The planner of commit ``rev`` as package ``assys_baseline`` (avoidance, box, transforms)."""
-    archive = subprocess.run(["git", "-C", str(REPO), "archive", rev, "python/assys/avoidance",
-                              "python/assys/box.py", "python/assys/transforms.py"],
-                             check=True, capture_output=True).stdout
+    archive = subprocess.run(
+        [
+            "git",
+            "-C",
+            str(REPO),
+            "archive",
+            rev,
+            "python/assys/avoidance",
+            "python/assys/box.py",
+            "python/assys/transforms.py",
+        ],
+        check=True,
+        capture_output=True,
+    ).stdout
     with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
         tar.extractall(into)
     package = into / "assys_baseline"
@@ -98,12 +109,18 @@ def _baseline_planner(base):
 
 def same_plan(a, b) -> bool:
     """Field-by-field, bit-for-bit equality of two plans."""
-    return (np.array_equal(a.waypoints, b.waypoints) and np.array_equal(a.commands, b.commands)
-            and np.array_equal(a.command_indices, b.command_indices)
-            and np.array_equal(a.increments, b.increments) and np.array_equal(a.rotations, b.rotations)
-            and a.reached == b.reached and a.reason == b.reason and a.min_clearance_mm == b.min_clearance_mm
-            and (a.shortened_steps, a.unturned_steps, a.fallback_steps)
-            == (b.shortened_steps, b.unturned_steps, b.fallback_steps))
+    return (
+        np.array_equal(a.waypoints, b.waypoints)
+        and np.array_equal(a.commands, b.commands)
+        and np.array_equal(a.command_indices, b.command_indices)
+        and np.array_equal(a.increments, b.increments)
+        and np.array_equal(a.rotations, b.rotations)
+        and a.reached == b.reached
+        and a.reason == b.reason
+        and a.min_clearance_mm == b.min_clearance_mm
+        and (a.shortened_steps, a.unturned_steps, a.fallback_steps)
+        == (b.shortened_steps, b.unturned_steps, b.fallback_steps)
+    )
 
 
 def main() -> int:
@@ -131,14 +148,29 @@ def main() -> int:
     plan_avoidance(first.start_pose, first.goal_pose, first.boxes)  # warm-up (rule base, caches)
     plan_base(first, convert(first))
 
-    print(f"avoidance benchmark: {args.scenes} scenes per box count, {args.repeat} timed runs per plan, "
-          f"medians over all runs; previous = commit {args.baseline} (Python certificate), timed interleaved")
-    print("| boxes | plan median [ms] | previous [ms] | speed-up | plan CPU [ms] | previous CPU [ms] | speed-up (CPU) "
-          "| no-obstacle plan [ms] | steps median | commands median | fallback steps | reached | plans identical |")
+    print(
+        f"avoidance benchmark: {args.scenes} scenes per box count, {args.repeat} timed runs per plan, "
+        f"medians over all runs; previous = commit {args.baseline} (Python certificate), timed interleaved"
+    )
+    print(
+        "| boxes | plan median [ms] | previous [ms] | speed-up | plan CPU [ms] | previous CPU [ms] | speed-up (CPU) "
+        "| no-obstacle plan [ms] | steps median | commands median | fallback steps | reached | plans identical |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     ratios_to_shortest, above_lower = [], []
     for n, scenes in by_count.items():
-        times, prev, cpu, prev_cpu, base, steps, cmds, reached, fallback, identical = [], [], [], [], [], [], [], 0, 0, 0
+        times, prev, cpu, prev_cpu, base, steps, cmds, reached, fallback, identical = (
+            [],
+            [],
+            [],
+            [],
+            [],
+            [],
+            [],
+            0,
+            0,
+            0,
+        )
         for sc in scenes:
             converted = convert(sc)
             plan = plan_avoidance(sc.start_pose, sc.goal_pose, sc.boxes, sc.tool, cfg)
@@ -156,25 +188,31 @@ def main() -> int:
                 floor = cfg.workspace.floor_z_mm + sc.tool.radius_mm + cfg.workspace.floor_clearance_mm
                 length, _ = shortest_path(sc.start_pose[:3], sc.goal_pose[:3], sc.boxes, grow, floor)
                 ratios_to_shortest.append((n, plan.path_length_mm / length))
-                above_lower.append(plan.path_length_mm / lower_bound_length(sc.start_pose[:3], sc.goal_pose[:3],
-                                                                            sc.boxes, grow, floor))
+                above_lower.append(
+                    plan.path_length_mm / lower_bound_length(sc.start_pose[:3], sc.goal_pose[:3], sc.boxes, grow, floor)
+                )
         med, pmed, cmed, pcmed, bmed = (statistics.median(v) * 1e3 for v in (times, prev, cpu, prev_cpu, base))
-        print(f"| {n} | {med:.2f} | {pmed:.2f} | x{pmed / med:.1f} | {cmed:.2f} | {pcmed:.2f} | x{pcmed / cmed:.1f} "
-              f"| {bmed:.2f} | {statistics.median(steps):.0f} "
-              f"| {statistics.median(cmds):.0f} | {fallback / sum(steps):.2%} | {reached}/{len(scenes)} "
-              f"| {identical}/{len(scenes)} |")
+        print(
+            f"| {n} | {med:.2f} | {pmed:.2f} | x{pmed / med:.1f} | {cmed:.2f} | {pcmed:.2f} | x{pcmed / cmed:.1f} "
+            f"| {bmed:.2f} | {statistics.median(steps):.0f} "
+            f"| {statistics.median(cmds):.0f} | {fallback / sum(steps):.2%} | {reached}/{len(scenes)} "
+            f"| {identical}/{len(scenes)} |"
+        )
 
     if args.identity > 0:
         different = []
         for s in range(args.identity):
             sc = random_scene(s, clearance_mm=cfg.clearance_mm)
-            if not same_plan(plan_avoidance(sc.start_pose, sc.goal_pose, sc.boxes, sc.tool, cfg),
-                             plan_base(sc, convert(sc))):
+            if not same_plan(
+                plan_avoidance(sc.start_pose, sc.goal_pose, sc.boxes, sc.tool, cfg), plan_base(sc, convert(sc))
+            ):
                 different.append(s)
         print()
-        print(f"plan identity over suite seeds 0..{args.identity - 1}: {args.identity - len(different)}/"
-              f"{args.identity} identical to commit {args.baseline}" + (f"; differing seeds {different[:20]}"
-                                                                         if different else ""))
+        print(
+            f"plan identity over suite seeds 0..{args.identity - 1}: {args.identity - len(different)}/"
+            f"{args.identity} identical to commit {args.baseline}"
+            + (f"; differing seeds {different[:20]}" if different else "")
+        )
 
     print()
     print("| path-length ratio to the shortest path | median | 95th percentile | plans |")

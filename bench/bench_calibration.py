@@ -18,13 +18,13 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from timing import median_seconds
 
 import assys.sim.checkerboard as sim_board
-from assys.calibration import Checkerboard, References, ReferenceBoard, calibrate_intrinsics, check_calibration
+from assys.calibration import Checkerboard, ReferenceBoard, References, calibrate_intrinsics, check_calibration
 from assys.calibration.board import detect_board
 from assys.sim import default_rig
 from assys.transforms import matrix_from_pose
-from timing import median_seconds
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "opencv-stereo-chessboard"
 
@@ -55,7 +55,9 @@ def main() -> None:
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.1)
 
     def raw_detect(img):
-        ok, corners = cv2.findChessboardCorners(img, (9, 6), flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+        ok, corners = cv2.findChessboardCorners(
+            img, (9, 6), flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+        )
         return cv2.cornerSubPix(img, corners, (5, 5), (-1, -1), criteria)
 
     ours = median_ms(lambda: [detect_board(img, board) for img in images], 5) / len(images)

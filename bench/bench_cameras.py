@@ -21,13 +21,13 @@ Run: ``.venv/bin/python bench/bench_cameras.py [--duration 60] [--per-request-s 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
 import subprocess
 import sys
 import threading
 import time
-import json
 import urllib.error
 import urllib.request
 
@@ -46,8 +46,10 @@ def pct(values, q):
 
 
 def ms(values):
-    return (f"median {statistics.median(values) * 1e3:6.1f} ms  p95 {pct(values, 95) * 1e3:6.1f} ms"
-            f"  max {max(values) * 1e3:6.1f} ms  (n={len(values)})")
+    return (
+        f"median {statistics.median(values) * 1e3:6.1f} ms  p95 {pct(values, 95) * 1e3:6.1f} ms"
+        f"  max {max(values) * 1e3:6.1f} ms  (n={len(values)})"
+    )
 
 
 def process_cpu_s(pid: int) -> float:
@@ -65,9 +67,13 @@ def get_json(url: str) -> dict:
     except urllib.error.HTTPError as err:
         if err.code != 401:
             raise
-        header = authorization_for(parse_challenges(err.headers.get_all("WWW-Authenticate")),
-                                   username=USER, password=PASSWORD, method="GET",
-                                   uri=url.split(str(url.split("/")[2]), 1)[1])
+        header = authorization_for(
+            parse_challenges(err.headers.get_all("WWW-Authenticate")),
+            username=USER,
+            password=PASSWORD,
+            method="GET",
+            uri=url.split(str(url.split("/")[2]), 1)[1],
+        )
         request = urllib.request.Request(url, headers={"Authorization": header})
         with urllib.request.urlopen(request, timeout=5) as answer:
             return json.load(answer)
@@ -75,17 +81,39 @@ def get_json(url: str) -> dict:
 
 def start_servers(duration_s: float):
     process = subprocess.Popen(
-        [sys.executable, "-m", "assys.sim.cli", "virtual-cameras", "--port", "0", "--source",
-         "synthetic", "--fps", "20", "--auth", "digest", "--username", USER, "--password",
-         PASSWORD, "--duration", str(duration_s)],
-        stdout=subprocess.PIPE, text=True)
+        [
+            sys.executable,
+            "-m",
+            "assys.sim.cli",
+            "virtual-cameras",
+            "--port",
+            "0",
+            "--source",
+            "synthetic",
+            "--fps",
+            "20",
+            "--auth",
+            "digest",
+            "--username",
+            USER,
+            "--password",
+            PASSWORD,
+            "--duration",
+            str(duration_s),
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     header = process.stdout.readline()
     if "serving" not in header:
         process.kill()
         raise SystemExit(f"virtual cameras did not start: {header!r}")
     lines = [process.stdout.readline().split() for _ in range(3)]
-    return process, [line[1] + "?resolution=640x480&fps=20" for line in lines], \
-        [line[2] + "?resolution=640x480" for line in lines]
+    return (
+        process,
+        [line[1] + "?resolution=640x480&fps=20" for line in lines],
+        [line[2] + "?resolution=640x480" for line in lines],
+    )
 
 
 def decode_baseline():
@@ -117,6 +145,7 @@ def persistent_phase(stream_urls, stats_urls, server_pid, duration_s):
                 ticks[index].add(frame.server_seq)
                 latencies.append(frame.decoded_at - frame.server_timestamp)
                 decode_times.append(frame.decoded_at - frame.timestamp)
+
         return on_frame
 
     for i, camera in enumerate(rig.cameras):
@@ -161,12 +190,25 @@ def persistent_phase(stream_urls, stats_urls, server_pid, duration_s):
     window = set(range(lo, hi + 1)) - missed
     complete = {n for n in window if all(n in t for t in per_camera)}
     handed = len(handed_ticks & window)
-    skipped = sum(a["parts_skipped_slow_client"] - b["parts_skipped_slow_client"]
-                  for a, b in zip(stats_after, stats_before))
-    return dict(wall=wall, cpu=cpu, server_cpu=server_cpu, window=len(window),
-                complete=len(complete), server_missed=len(missed), handed=handed,
-                spreads=spreads, refusals=refusals, latencies=lat, decode=dec,
-                skipped=skipped, health=health, dropped=sorted(window - complete)[:10])
+    skipped = sum(
+        a["parts_skipped_slow_client"] - b["parts_skipped_slow_client"] for a, b in zip(stats_after, stats_before)
+    )
+    return dict(
+        wall=wall,
+        cpu=cpu,
+        server_cpu=server_cpu,
+        window=len(window),
+        complete=len(complete),
+        server_missed=len(missed),
+        handed=handed,
+        spreads=spreads,
+        refusals=refusals,
+        latencies=lat,
+        decode=dec,
+        skipped=skipped,
+        health=health,
+        dropped=sorted(window - complete)[:10],
+    )
 
 
 def per_request_phase(image_urls, duration_s):
@@ -204,9 +246,16 @@ def per_request_phase(image_urls, duration_s):
         c_spreads.append(max(stamps) - min(stamps))
     cpu, wall = time.process_time() - cpu0, time.monotonic() - wall0
     pictures = 3 * (len(packages) + len(concurrent))
-    return dict(singles=singles, ages=ages, packages=packages, spreads=spreads,
-                concurrent=concurrent, c_spreads=c_spreads, cpu_per_picture=cpu / pictures,
-                cpu_share=cpu / wall)
+    return dict(
+        singles=singles,
+        ages=ages,
+        packages=packages,
+        spreads=spreads,
+        concurrent=concurrent,
+        c_spreads=c_spreads,
+        cpu_per_picture=cpu / pictures,
+        cpu_share=cpu / wall,
+    )
 
 
 def main() -> int:
@@ -223,30 +272,35 @@ def main() -> int:
     finally:
         process.terminate()
         process.wait(10)
-    print(f"machine: {os.cpu_count()} cores; JPEG 640x480 q80 {jpeg_bytes / 1e3:.0f} kB, "
-          f"decode {decode_s * 1e3:.2f} ms, encode {encode_s * 1e3:.2f} ms (medians, this process)")
+    print(
+        f"machine: {os.cpu_count()} cores; JPEG 640x480 q80 {jpeg_bytes / 1e3:.0f} kB, "
+        f"decode {decode_s * 1e3:.2f} ms, encode {encode_s * 1e3:.2f} ms (medians, this process)"
+    )
     print(f"\n== persistent streams: 3 x 640x480 @ 20 fps for {p['wall']:.1f} s (digest auth)")
-    print(f"capture ticks all 3 cameras captured: {p['window']} "
-          f"(server missed {p['server_missed']} ticks itself)")
-    print(f"sets decoded complete by the client:   {p['complete']}  -> dropped by client: "
-          f"{p['window'] - p['complete']} {p['dropped'] if p['dropped'] else ''}")
+    print(f"capture ticks all 3 cameras captured: {p['window']} (server missed {p['server_missed']} ticks itself)")
+    print(
+        f"sets decoded complete by the client:   {p['complete']}  -> dropped by client: "
+        f"{p['window'] - p['complete']} {p['dropped'] if p['dropped'] else ''}"
+    )
     print(f"parts the server skipped because the client lagged: {p['skipped']}")
-    print(f"sets handed out by SyncedRig.wait():   {p['handed']} "
-          f"({p['handed'] / max(1, p['window']):.3f} of ticks); refusals: {p['refusals'] or 'none'}")
+    print(
+        f"sets handed out by SyncedRig.wait():   {p['handed']} "
+        f"({p['handed'] / max(1, p['window']):.3f} of ticks); refusals: {p['refusals'] or 'none'}"
+    )
     print(f"set spread (arrival):   {ms(p['spreads'])}")
     print(f"latency capture stamp -> decoded frame: {ms(p['latencies'])}")
     print(f"  of which decode (last byte -> decoded): {ms(p['decode'])}")
-    print(f"client CPU (HTTP + framing + decode + rig): {100 * p['cpu'] / p['wall']:.1f} % of one core"
-          f" ({1e3 * p['cpu'] / max(1, 3 * p['complete']):.2f} ms per picture); "
-          f"server CPU (render + encode + send): {100 * p['server_cpu'] / p['wall']:.1f} %")
+    print(
+        f"client CPU (HTTP + framing + decode + rig): {100 * p['cpu'] / p['wall']:.1f} % of one core"
+        f" ({1e3 * p['cpu'] / max(1, 3 * p['complete']):.2f} ms per picture); "
+        f"server CPU (render + encode + send): {100 * p['server_cpu'] / p['wall']:.1f} %"
+    )
     for h in p["health"]:
         print(f"  {h.summary()}")
-    print(f"\n== one request per picture (new TCP connection + digest 401 round trip each), "
-          f"{args.per_request_s:g} s")
+    print(f"\n== one request per picture (new TCP connection + digest 401 round trip each), {args.per_request_s:g} s")
     print(f"per picture (request -> decoded): {ms(r['singles'])}")
     print(f"  picture age at decode (capture stamp -> decoded): {ms(r['ages'])}")
-    print(f"  client CPU {100 * r['cpu_share']:.1f} % of one core, "
-          f"{r['cpu_per_picture'] * 1e3:.2f} ms per picture")
+    print(f"  client CPU {100 * r['cpu_share']:.1f} % of one core, {r['cpu_per_picture'] * 1e3:.2f} ms per picture")
     print(f"3-picture package, sequential:    {ms(r['packages'])}")
     print(f"  capture spread inside package:  {ms(r['spreads'])}")
     print(f"3-picture package, concurrent:    {ms(r['concurrent'])}")
@@ -256,11 +310,15 @@ def main() -> int:
     age = statistics.median(r["ages"])
     print(f"picture age at decode: {age / per_frame:.2f}x ({age * 1e3:.1f} vs {per_frame * 1e3:.1f} ms)")
     cpu_stream = p["cpu"] / max(1, 3 * p["complete"])
-    print(f"client CPU per picture: {r['cpu_per_picture'] / cpu_stream:.2f}x "
-          f"({r['cpu_per_picture'] * 1e3:.2f} vs {cpu_stream * 1e3:.2f} ms)")
-    print(f"capture spread p95: {pct(r['spreads'], 95) / pct(p['spreads'], 95):.1f}x "
-          f"(sequential package {pct(r['spreads'], 95) * 1e3:.1f} vs rig set "
-          f"{pct(p['spreads'], 95) * 1e3:.1f} ms)")
+    print(
+        f"client CPU per picture: {r['cpu_per_picture'] / cpu_stream:.2f}x "
+        f"({r['cpu_per_picture'] * 1e3:.2f} vs {cpu_stream * 1e3:.2f} ms)"
+    )
+    print(
+        f"capture spread p95: {pct(r['spreads'], 95) / pct(p['spreads'], 95):.1f}x "
+        f"(sequential package {pct(r['spreads'], 95) * 1e3:.1f} vs rig set "
+        f"{pct(p['spreads'], 95) * 1e3:.1f} ms)"
+    )
     return 0
 
 

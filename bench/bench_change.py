@@ -33,15 +33,20 @@ def frames():
     cameras = list(cameras.values()) if isinstance(cameras, dict) else list(cameras)
     renderer = Renderer(cameras, RenderOptions(noise_sigma=2.0), seed=3)
     empty = [renderer.render_all(CellScene()) for _ in range(8)]
-    scene = CellScene(obstacle=Box.on_floor(900.0, 50.0, (200.0, 200.0, 500.0), 25.0),
-                      obstacle_color_bgr=(100, 105, 109))
+    scene = CellScene(
+        obstacle=Box.on_floor(900.0, 50.0, (200.0, 200.0, 500.0), 25.0), obstacle_color_bgr=(100, 105, 109)
+    )
     views = renderer.render_all(scene)
     h, w = views[0].shape[:2]
     xx = np.linspace(-0.5, 0.5, w, dtype=np.float32)[None, :, None]
     gain = np.array([1.1, 1.15, 1.05], np.float32) * (1.0 + 0.15 * xx)
     m = np.float32([[1, 0, 0.4], [0, 1, -0.3]])
-    test = [np.clip(cv2.warpAffine(v.astype(np.float32) * gain, m, (w, h), borderMode=cv2.BORDER_REFLECT), 0, 255)
-            .astype(np.uint8) for v in views]
+    test = [
+        np.clip(cv2.warpAffine(v.astype(np.float32) * gain, m, (w, h), borderMode=cv2.BORDER_REFLECT), 0, 255).astype(
+            np.uint8
+        )
+        for v in views
+    ]
     return [[e[i] for e in empty] for i in range(3)], test
 
 
@@ -76,8 +81,10 @@ def main() -> None:
     t_absdiff = median_seconds(lambda: [baseline_absdiff(test[c], bg8s[c]) for c in range(3)], args.repeat) / 3
     t_watch = median_seconds(lambda: [baseline_watcher(test[c], bgs[c]) for c in range(3)], args.repeat) / 3
     results = [dets[c].classify(test[c]) for c in range(3)]
-    t_adapt = median_seconds(lambda: [dets[c].adapt(test[c], results[c].labels) for c in range(3)],
-                             max(20, args.repeat // 4)) / 3
+    t_adapt = (
+        median_seconds(lambda: [dets[c].adapt(test[c], results[c].labels) for c in range(3)], max(20, args.repeat // 4))
+        / 3
+    )
     cpp_total = float(np.median([r.timings_ms["total"] for r in results]))
 
     # Two threads, each classifying its own camera: wall time of 2 x N frames vs one thread.
@@ -100,8 +107,10 @@ def main() -> None:
     parallel = time.perf_counter() - t0
 
     fg = [100.0 * r.count(FOREGROUND) / r.labels.size for r in results]
-    print(f"change detection, 640x480 BGR, {args.repeat} runs per median, {platform.node()} "
-          f"({os.cpu_count()} cores), {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
+    print(
+        f"change detection, 640x480 BGR, {args.repeat} runs per median, {platform.node()} "
+        f"({os.cpu_count()} cores), {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
+    )
     print(f"  ChangeDetector.classify       {1e3 * t_change:7.3f} ms / frame  (C++ inside: {cpp_total:.3f} ms)")
     print(f"  ChangeDetector.adapt          {1e3 * t_adapt:7.3f} ms / frame")
     print(f"  baseline absdiff+threshold    {1e3 * t_absdiff:7.3f} ms / frame  ratio {t_change / t_absdiff:5.1f}x")

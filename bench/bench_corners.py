@@ -71,9 +71,19 @@ def run_cpp(repeats=5):
         return None
     env = dict(os.environ, ASSYS_CSS_BENCH_VIEWS=str(VIEWS_DIR))
     out = subprocess.run(
-        [str(CPP_BENCH), "--benchmark_format=json", f"--benchmark_repetitions={repeats}",
-         "--benchmark_report_aggregates_only=true", "--benchmark_min_time=0.3"],
-        env=env, capture_output=True, text=True, timeout=600, check=True)
+        [
+            str(CPP_BENCH),
+            "--benchmark_format=json",
+            f"--benchmark_repetitions={repeats}",
+            "--benchmark_report_aggregates_only=true",
+            "--benchmark_min_time=0.3",
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=True,
+    )
     rows = {}
     for b in json.loads(out.stdout)["benchmarks"]:
         if b.get("aggregate_name") == "median":
@@ -99,7 +109,9 @@ def main(argv=None) -> int:
         "css 3 full frames, sub-pixel": lambda: [detect_corners(v, params=refined) for v in views],
         "css 3 full frames, reference low threshold 0": lambda: [detect_corners(v, params=matlab_low) for v in views],
         "css 3 ROIs 320x240": lambda: [detect_corners(v, roi=r, params=reference) for v, r in zip(views, rois)],
-        "css 3 ROIs 320x240, sub-pixel": lambda: [detect_corners(v, roi=r, params=refined) for v, r in zip(views, rois)],
+        "css 3 ROIs 320x240, sub-pixel": lambda: [
+            detect_corners(v, roi=r, params=refined) for v, r in zip(views, rois)
+        ],
         "baseline cv2.Canny 3 frames": lambda: [cv2.Canny(g, 40, 100, L2gradient=True) for g in greys],
         "baseline cv2.goodFeaturesToTrack 3 frames": lambda: [cv2.goodFeaturesToTrack(g, 200, 0.01, 10) for g in greys],
     }
@@ -111,8 +123,10 @@ def main(argv=None) -> int:
     for name, ms in results.items():
         print(f"{name:44s} {ms:10.2f} {ms / canny:12.2f} {CHAPTER_MS / ms:13.0f}")
     full = results["css 3 full frames"]
-    print(f"target: three full frames <= {TARGET_MS:.0f} ms: {'met' if full <= TARGET_MS else 'NOT met'} "
-          f"({full:.2f} ms, {CHAPTER_MS / full:.0f}x faster than the chapter's {CHAPTER_MS:.0f} ms)")
+    print(
+        f"target: three full frames <= {TARGET_MS:.0f} ms: {'met' if full <= TARGET_MS else 'NOT met'} "
+        f"({full:.2f} ms, {CHAPTER_MS / full:.0f}x faster than the chapter's {CHAPTER_MS:.0f} ms)"
+    )
 
     if args.no_cpp:
         return 0
@@ -128,9 +142,11 @@ def main(argv=None) -> int:
     after = rows["BM_CssAfterCannyThree"][0]
     edge = rows["BM_CssEdgeStageThree"][0]
     cpp_full = rows["BM_CssThreeFullFrames"][0]
-    print(f"part after Canny / cv::Canny alone: {after / cpp_canny:.2f} (target <= 1); "
-          f"edge stage {edge:.2f} ms; three full frames {cpp_full:.2f} ms "
-          f"({'met' if cpp_full <= TARGET_MS else 'NOT met'} <= {TARGET_MS:.0f} ms, {CHAPTER_MS / cpp_full:.0f}x the chapter)")
+    print(
+        f"part after Canny / cv::Canny alone: {after / cpp_canny:.2f} (target <= 1); "
+        f"edge stage {edge:.2f} ms; three full frames {cpp_full:.2f} ms "
+        f"({'met' if cpp_full <= TARGET_MS else 'NOT met'} <= {TARGET_MS:.0f} ms, {CHAPTER_MS / cpp_full:.0f}x the chapter)"
+    )
     return 0
 
 

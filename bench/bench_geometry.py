@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+from timing import median_seconds
 
 import assys
 from assys.sim import default_rig
-from timing import median_seconds
 
 
 def median_us(fn, repeat: int = 300) -> float:
@@ -44,10 +44,17 @@ def main() -> None:
         uv = cam.project(pts)
         pixels = [c.project(pts) for c in cams]
         rows = [
-            ("project (distorted)", lambda: cam.project(pts), lambda: cv2.projectPoints(pts, rvec, cam.t, cam.K, cam.dist)),
+            (
+                "project (distorted)",
+                lambda: cam.project(pts),
+                lambda: cv2.projectPoints(pts, rvec, cam.t, cam.K, cam.dist),
+            ),
             ("undistort", lambda: cam.undistort_points(uv), lambda: cv2_undistort(cam, uv)),
-            ("triangulate 3 views (+undistort)", lambda: assys.triangulate(cams, pixels),
-             lambda: cv2_triangulate(cams, pixels)),
+            (
+                "triangulate 3 views (+undistort)",
+                lambda: assys.triangulate(cams, pixels),
+                lambda: cv2_triangulate(cams, pixels),
+            ),
         ]
         for name, ours, theirs in rows:
             a, b = median_us(ours), median_us(theirs)

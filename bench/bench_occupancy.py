@@ -19,12 +19,12 @@ import time
 
 import cv2
 import numpy as np
+from timing import median_seconds
 
 import assys
 from assys.box import Box
 from assys.sim import default_rig
 from assys.sim.shapes import Capsule, intersect, person
-from timing import median_seconds
 
 MIN_MM = (-100.0, -1000.0, 0.0)
 MAX_MM = (1900.0, 1000.0, 2000.0)
@@ -70,7 +70,7 @@ def label_sets(rig):
 def numpy_rule(occ, tables, labels):
     """FREE (bool grid) by the same rule: exact EDT of the free pixels, voxel pixel/threshold tables."""
     free = np.zeros(occ.shape, bool)
-    for (pix, thr, in_view, safe_pix), lab in zip(tables, labels):
+    for (_pix, thr, in_view, safe_pix), lab in zip(tables, labels):
         dist = cv2.distanceTransform(((lab & 1) == 0).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
         d2 = np.rint(np.square(dist, dtype=np.float64)).ravel()
         free |= in_view & (d2[safe_pix] > thr)
@@ -90,8 +90,10 @@ def main() -> None:
         pix, thr = occ.pixel_table(c), occ.threshold_table(c)
         tables.append((pix, thr, pix >= 0, np.where(pix >= 0, pix, 0)))
     sets = label_sets(rig)
-    print(f"{'labels':10s} {'assys ms':>9s} {'numpy ms':>9s} {'numpy/assys':>11s}   C++ parts (median ms): "
-          "distance free evidence clusters total | occupied clusters")
+    print(
+        f"{'labels':10s} {'assys ms':>9s} {'numpy ms':>9s} {'numpy/assys':>11s}   C++ parts (median ms): "
+        "distance free evidence clusters total | occupied clusters"
+    )
     for name, (labels, capsules) in sets.items():
         timings = []
 
@@ -103,11 +105,15 @@ def main() -> None:
         res = occ.update(labels, robot_capsules=capsules)
         free = numpy_rule(occ, tables, labels)
         same = np.array_equal(res.grid == assys.occupancy.FREE, free)
-        parts = {k: float(np.median([t[k] for t in timings])) for k in ("distance", "free", "evidence", "clusters", "total")}
+        parts = {
+            k: float(np.median([t[k] for t in timings])) for k in ("distance", "free", "evidence", "clusters", "total")
+        }
         counts = res.counts()
-        print(f"{name:10s} {a:9.2f} {b:9.2f} {b / a:11.2f}   {parts['distance']:.2f} {parts['free']:.2f} "
-              f"{parts['evidence']:.2f} {parts['clusters']:.2f} {parts['total']:.2f} | {counts['occupied']} {len(res.clusters)}"
-              f"{'' if same else '  GRIDS DIFFER'}")
+        print(
+            f"{name:10s} {a:9.2f} {b:9.2f} {b / a:11.2f}   {parts['distance']:.2f} {parts['free']:.2f} "
+            f"{parts['evidence']:.2f} {parts['clusters']:.2f} {parts['total']:.2f} | {counts['occupied']} {len(res.clusters)}"
+            f"{'' if same else '  GRIDS DIFFER'}"
+        )
     bands = occ.coverage_summary(band_mm=400.0)
     print("coverage of this volume (fraction of voxels seen by < 2 cameras / by none), per 400 mm band:")
     for b in bands[:-1]:

@@ -18,8 +18,12 @@ import numpy as np
 from assys.perception import ObstacleDetector, PerceptionConfig
 from assys.sim import Renderer, RenderOptions, default_rig, random_scene
 
-CHAPTER_MS = {"detect moving object": 220.0, "corner detection (3 images)": 2500.0,
-              "pixel correspondence": 16.0, "3D reconstruction": 16.0}
+CHAPTER_MS = {
+    "detect moving object": 220.0,
+    "corner detection (3 images)": 2500.0,
+    "pixel correspondence": 16.0,
+    "3D reconstruction": 16.0,
+}
 
 
 def main(n_scenes: int = 20) -> None:
@@ -50,20 +54,26 @@ def main(n_scenes: int = 20) -> None:
                 steps.setdefault(k, []).append(v)
             t0 = time.perf_counter()
             for f, (x, y, w, h) in zip(frames, rec.rois):
-                cv2.goodFeaturesToTrack(cv2.cvtColor(f[y:y + h, x:x + w], cv2.COLOR_BGR2GRAY), 50, 0.01, 5)
+                cv2.goodFeaturesToTrack(cv2.cvtColor(f[y : y + h, x : x + w], cv2.COLOR_BGR2GRAY), 50, 0.01, 5)
             gftt_ms.append((time.perf_counter() - t0) * 1e3)
         ok += rec.ok
     med = lambda a: float(np.median(a))
     print(f"scenes: {n_scenes}, boxes found: {ok}")
     print(f"{'step':40s} {'assys ms':>9s} {'baseline ms':>12s} {'ratio':>7s} {'chapter ms':>11s}")
-    print(f"{'watch, 3 cameras':40s} {med(watch_ms):9.2f} {med(base_watch_ms):12.2f} "
-          f"{med(watch_ms) / med(base_watch_ms):7.2f} {CHAPTER_MS['detect moving object']:11.0f}")
+    print(
+        f"{'watch, 3 cameras':40s} {med(watch_ms):9.2f} {med(base_watch_ms):12.2f} "
+        f"{med(watch_ms) / med(base_watch_ms):7.2f} {CHAPTER_MS['detect moving object']:11.0f}"
+    )
     print(f"{'  per camera':40s} {med(watch_ms) / 3:9.2f}")
-    print(f"{'corners (3 windows, CSS)':40s} {med(steps['corners']):9.2f} {med(gftt_ms):12.2f} "
-          f"{med(steps['corners']) / med(gftt_ms):7.2f} {CHAPTER_MS['corner detection (3 images)']:11.0f}")
+    print(
+        f"{'corners (3 windows, CSS)':40s} {med(steps['corners']):9.2f} {med(gftt_ms):12.2f} "
+        f"{med(steps['corners']) / med(gftt_ms):7.2f} {CHAPTER_MS['corner detection (3 images)']:11.0f}"
+    )
     print(f"{'matching':40s} {med(steps['matching']):9.2f} {'':12s} {'':7s} {CHAPTER_MS['pixel correspondence']:11.0f}")
-    print(f"{'triangulation + gates':40s} {med(steps['triangulation']):9.2f} {'':12s} {'':7s} "
-          f"{CHAPTER_MS['3D reconstruction']:11.0f}")
+    print(
+        f"{'triangulation + gates':40s} {med(steps['triangulation']):9.2f} {'':12s} {'':7s} "
+        f"{CHAPTER_MS['3D reconstruction']:11.0f}"
+    )
     print(f"{'box fit + refinement + checks':40s} {med(steps['fit']):9.2f}")
     chapter_total = sum(CHAPTER_MS.values()) - CHAPTER_MS["detect moving object"]
     print(f"{'full reconstruction from a triplet':40s} {med(total_ms):9.2f} {'':12s} {'':7s} {chapter_total:11.0f}")

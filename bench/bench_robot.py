@@ -189,12 +189,37 @@ def status_under_load(repeats: int) -> list:
             sock.sendall(encode_packet({"Command": "FRC_Initialize"}))
             reply("FRC_Initialize")
             for seq in range(1, 9):
-                sock.sendall(encode_packet({
-                    "Instruction": "FRC_LinearMotion", "SequenceID": seq,
-                    "Configuration": {"UToolNumber": 1, "UFrameNumber": 0, "Front": 1, "Up": 1, "Left": 0, "Flip": 0,
-                                      "Turn4": 0, "Turn5": 0, "Turn6": 0},
-                    "Position": {"X": 800.0, "Y": 500.0 if seq % 2 else -500.0, "Z": 400.0, "W": 180.0, "P": 0.0,
-                                 "R": 0.0}, "SpeedType": "mmSec", "Speed": 50, "TermType": "CNT", "TermValue": 100}))
+                sock.sendall(
+                    encode_packet(
+                        {
+                            "Instruction": "FRC_LinearMotion",
+                            "SequenceID": seq,
+                            "Configuration": {
+                                "UToolNumber": 1,
+                                "UFrameNumber": 0,
+                                "Front": 1,
+                                "Up": 1,
+                                "Left": 0,
+                                "Flip": 0,
+                                "Turn4": 0,
+                                "Turn5": 0,
+                                "Turn6": 0,
+                            },
+                            "Position": {
+                                "X": 800.0,
+                                "Y": 500.0 if seq % 2 else -500.0,
+                                "Z": 400.0,
+                                "W": 180.0,
+                                "P": 0.0,
+                                "R": 0.0,
+                            },
+                            "SpeedType": "mmSec",
+                            "Speed": 50,
+                            "TermType": "CNT",
+                            "TermValue": 100,
+                        }
+                    )
+                )
             for _ in range(10):
                 started = time.perf_counter()
                 sock.sendall(encode_packet({"Command": "FRC_GetStatus"}))
@@ -216,8 +241,10 @@ def main() -> None:
     args = parser.parse_args()
     baseline = statistics.median(echo_baseline(200))
     print(f"baseline: bare loopback TCP line round trip, median {baseline:.3f} ms")
-    print(f"hold from {SPEED_MM_S:.0f} mm/s at {DECEL_MM_S2:.0f} mm/s^2: ideal stop "
-          f"{SPEED_MM_S / DECEL_MM_S2 * 1000:.0f} ms over {SPEED_MM_S ** 2 / (2 * DECEL_MM_S2):.1f} mm")
+    print(
+        f"hold from {SPEED_MM_S:.0f} mm/s at {DECEL_MM_S2:.0f} mm/s^2: ideal stop "
+        f"{SPEED_MM_S / DECEL_MM_S2 * 1000:.0f} ms over {SPEED_MM_S**2 / (2 * DECEL_MM_S2):.1f} mm"
+    )
     for kind in ("ASSYS/1", "RMI"):
         results = measure(kind, args.repeats)
         print(f"\n{kind} (n = {args.repeats} each)")
@@ -229,11 +256,15 @@ def main() -> None:
         d = results["_stop_distance_mm"]
         print(f"{'hold: stopping distance mm':30s} {statistics.median(d):10.1f} {max(d):8.1f}")
     bounded, plain = line_check(args.repeats)
-    print(f"\n1 m line check: bounded sampling median {statistics.median(bounded):.2f} ms (max {max(bounded):.2f}); "
-          f"IK every 20 mm median {statistics.median(plain):.2f} ms; ratio {statistics.median(plain) / statistics.median(bounded):.1f}x")
+    print(
+        f"\n1 m line check: bounded sampling median {statistics.median(bounded):.2f} ms (max {max(bounded):.2f}); "
+        f"IK every 20 mm median {statistics.median(plain):.2f} ms; ratio {statistics.median(plain) / statistics.median(bounded):.1f}x"
+    )
     loaded = status_under_load(args.repeats)
-    print(f"RMI FRC_GetStatus while 8 x 1 m instructions are checked: median {statistics.median(loaded):.2f} ms, "
-          f"max {max(loaded):.2f} ms (n = {len(loaded)}; x baseline {statistics.median(loaded) / baseline:.1f})")
+    print(
+        f"RMI FRC_GetStatus while 8 x 1 m instructions are checked: median {statistics.median(loaded):.2f} ms, "
+        f"max {max(loaded):.2f} ms (n = {len(loaded)}; x baseline {statistics.median(loaded) / baseline:.1f})"
+    )
 
 
 if __name__ == "__main__":

@@ -29,8 +29,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "python"))
 
 from assys.robot.link import RobotState  # noqa: E402
-from assys.supervisor import State  # noqa: E402
 from assys.sim.scenario import BoxScript, DemoCell  # noqa: E402
+from assys.supervisor import State  # noqa: E402
 from assys.supervisor.timings import TABLE_ROWS  # noqa: E402
 
 
@@ -50,13 +50,23 @@ def scenarios(runs: int) -> dict:
     verdicts = []
     for k in range(runs):
         summary = run_scenario(duration_s=90.0, fps=10.0, seed=k)
-        verdicts.append((summary["passed"], summary["collisions"], summary["box_error_mm"],
-                         summary["min_clearance_mm"], summary["wall_s"]))
+        verdicts.append(
+            (
+                summary["passed"],
+                summary["collisions"],
+                summary["box_error_mm"],
+                summary["min_clearance_mm"],
+                summary["wall_s"],
+            )
+        )
         for name, values in summary["timings_ms"].items():
             merged.setdefault(name, []).extend(values)
-        print(f"  run {k + 1}: passed {summary['passed']}, collisions {summary['collisions']}, box error "
-              f"{summary['box_error_mm']:.2f} mm, min clearance {summary['min_clearance_mm']:.1f} mm, "
-              f"still->ack {summary['timings_ms'].get('still_to_ack')}", flush=True)
+        print(
+            f"  run {k + 1}: passed {summary['passed']}, collisions {summary['collisions']}, box error "
+            f"{summary['box_error_mm']:.2f} mm, min clearance {summary['min_clearance_mm']:.1f} mm, "
+            f"still->ack {summary['timings_ms'].get('still_to_ack')}",
+            flush=True,
+        )
     return {"timings": merged, "verdicts": verdicts}
 
 
@@ -72,22 +82,25 @@ def _jpeg_source(images):
     def frame(t: float):  # a new picture per capture, never the previous one again
         calls[0] += 1
         return jpegs[calls[0] % len(jpegs)]
+
     return frame
 
 
 def keep_up(seconds: float) -> dict:
     from assys.cameras import MjpegCamera, SyncedRig
-    from assys.sim.virtual_cameras import VirtualAxisCamera
-    from assys.sim import RenderOptions, Renderer
+    from assys.sim import Renderer, RenderOptions
     from assys.sim.scene import CellScene
+    from assys.sim.virtual_cameras import VirtualAxisCamera
 
     cell = DemoCell(fps=20.0, script=BoxScript(enter_when_y_mm=1e9))
     renderer = Renderer(cell.calibration.cameras, RenderOptions(), seed=3)
     # 20 distinct pictures per camera (sensor noise differs), so no picture repeats back to back
     pictures = [[renderer.render(CellScene(), i) for _ in range(20)] for i in range(3)]
     cell.controller.start()
-    cameras = [VirtualAxisCamera(_jpeg_source(pictures[i]), fps=20.0, name=c.name).start()
-               for i, c in enumerate(cell.calibration.cameras)]
+    cameras = [
+        VirtualAxisCamera(_jpeg_source(pictures[i]), fps=20.0, name=c.name).start()
+        for i, c in enumerate(cell.calibration.cameras)
+    ]
     cell.cameras = cameras
     result = {}
     try:
@@ -152,7 +165,9 @@ def faults(repeats: int) -> dict:
                 inject()
                 assert wait_for(lambda: supervisor.state is State.FAULT, 5.0)
                 fault_ms = (supervisor.fault_at - t0) * 1e3
-                assert wait_for(lambda: cell.controller.engine.standing and cell.controller.state is not RobotState.REGULAR, 5.0)
+                assert wait_for(
+                    lambda: cell.controller.engine.standing and cell.controller.state is not RobotState.REGULAR, 5.0
+                )
                 standing_ms = (time.monotonic() - t0) * 1e3
                 out.setdefault(name, []).append((fault_ms, standing_ms))
                 repair()
@@ -182,21 +197,31 @@ def main() -> int:
         if not values:
             continue
         med = statistics.median(values)
-        chapter_text = "-" if chapter is None else ("~3300 (sum of the steps)" if name == "still_to_ack" else f"{chapter:.0f}")
-        print(f"| {table} | {row} ({what}) | {chapter_text} | {med:.2f} | {max(values):.2f} | {len(values)} | "
-              f"{med / period_ms:.2f} |")
+        chapter_text = (
+            "-" if chapter is None else ("~3300 (sum of the steps)" if name == "still_to_ack" else f"{chapter:.0f}")
+        )
+        print(
+            f"| {table} | {row} ({what}) | {chapter_text} | {med:.2f} | {max(values):.2f} | {len(values)} | "
+            f"{med / period_ms:.2f} |"
+        )
     plan = sc["timings"].get("plan", [])
     if plan:
-        print(f"| - | fuzzy plan (not in the chapter's tables) | - | {statistics.median(plan):.2f} | {max(plan):.2f} | {len(plan)} | - |")
+        print(
+            f"| - | fuzzy plan (not in the chapter's tables) | - | {statistics.median(plan):.2f} | {max(plan):.2f} | {len(plan)} | - |"
+        )
 
     print(f"\n2. keep-up, 3 cameras x 20 fps, {args.keepup_s:.0f} s", flush=True)
     ku = keep_up(args.keepup_s)
     cyc = np.array(ku["cycle_ms"])
-    print(f"  bare client (baseline): {ku['bare_sets_per_s']:.2f} sets/s; supervisor: {ku['sets_per_s']:.2f} sets/s "
-          f"(ratio {ku['sets_per_s'] / ku['bare_sets_per_s']:.3f}); camera fps {ku['fps']}; state {ku['state_at_end']}")
-    print(f"  cycle median {np.median(cyc):.1f} ms, p95 {np.percentile(cyc, 95):.1f} ms, max {cyc.max():.1f} ms "
-          f"(budget 50 ms); detect median {np.median(ku['detect_ms']):.1f} ms; picture package median "
-          f"{np.median(ku['picture_package_ms']):.1f} ms")
+    print(
+        f"  bare client (baseline): {ku['bare_sets_per_s']:.2f} sets/s; supervisor: {ku['sets_per_s']:.2f} sets/s "
+        f"(ratio {ku['sets_per_s'] / ku['bare_sets_per_s']:.3f}); camera fps {ku['fps']}; state {ku['state_at_end']}"
+    )
+    print(
+        f"  cycle median {np.median(cyc):.1f} ms, p95 {np.percentile(cyc, 95):.1f} ms, max {cyc.max():.1f} ms "
+        f"(budget 50 ms); detect median {np.median(ku['detect_ms']):.1f} ms; picture package median "
+        f"{np.median(ku['picture_package_ms']):.1f} ms"
+    )
 
     print(f"\n3. faults x {args.fault_repeats} (10 fps, period 100 ms)", flush=True)
     fa = faults(args.fault_repeats)

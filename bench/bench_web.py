@@ -31,15 +31,25 @@ def realistic_snapshot(seq: int) -> dict:
     t = time.time()
     path = [[950.0 - 5.0 * i, -600.0 + 30.0 * i, 450.0] for i in range(40)]
     return {
-        "state": "AVOID", "reason": "streaming alternative path (5 of 10 sent)", "since_s": 0.4,
-        "events": [{"t": t - i, "from": "PLAN", "to": "AVOID", "reason": f"event {i} with a reason of normal length"}
-                   for i in range(50)],
+        "state": "AVOID",
+        "reason": "streaming alternative path (5 of 10 sent)",
+        "since_s": 0.4,
+        "events": [
+            {"t": t - i, "from": "PLAN", "to": "AVOID", "reason": f"event {i} with a reason of normal length"}
+            for i in range(50)
+        ],
         "timings_ms": {f"step_{i}": 1.5 * i for i in range(6)} | {f"step_{i}_median": 1.4 * i for i in range(6)},
         "robot": {"connected": True, "held": False, "tcp_pose": [800.0, 348.0, 400.0, 180.0, 0.0, 0.0]},
         "cameras": [{"name": f"cam{i}", "fps": 20.0, "age_ms": 31.0, "ok": True, "reason": ""} for i in range(1, 4)],
-        "obstacle": {"center_mm": [950.0, 120.0, 201.0], "size_mm": [300.0, 300.0, 401.0], "yaw_deg": 19.9,
-                     "uncertainty_mm": 1.0},
-        "regular_path": path[::4], "alternative_path": path, "commands": path[::4],
+        "obstacle": {
+            "center_mm": [950.0, 120.0, 201.0],
+            "size_mm": [300.0, 300.0, 401.0],
+            "yaw_deg": 19.9,
+            "uncertainty_mm": 1.0,
+        },
+        "regular_path": path[::4],
+        "alternative_path": path,
+        "commands": path[::4],
         "workspace": {"min_mm": [300.0, -800.0, 0.0], "max_mm": [1500.0, 800.0, 1200.0]},
         "frame_seq": seq,
     }
@@ -132,7 +142,8 @@ def browser_render_ms(url: str, n: int) -> float | None:
         return browser.evaluate(
             f"(() => {{ const s = window.assysDashboard.lastSnapshot; const t = [];"
             f" for (let i = 0; i < {n}; i++) {{ const t0 = performance.now(); showSnapshot(s); t.push(performance.now() - t0); }}"
-            " t.sort((a, b) => a - b); return t[Math.floor(t.length / 2)]; })()")
+            " t.sort((a, b) => a - b); return t[Math.floor(t.length / 2)]; })()"
+        )
 
 
 def main() -> int:
@@ -147,8 +158,11 @@ def main() -> int:
     bare, bare_port = baseline_server(supervisor)
     try:
         print(f"{'request':<22}{'dashboard ms':>14}{'bare ms':>10}{'ratio':>8}   (medians of {args.n}, loopback)")
-        for label, method, path in (("GET /api/state", "GET", "/api/state"), ("GET /api/view/0.jpg", "GET", "/api/view/0.jpg"),
-                                    ("POST /api/hold", "POST", "/api/hold")):
+        for label, method, path in (
+            ("GET /api/state", "GET", "/api/state"),
+            ("GET /api/view/0.jpg", "GET", "/api/view/0.jpg"),
+            ("POST /api/hold", "POST", "/api/hold"),
+        ):
             for warm in (port, bare_port):
                 time_requests(warm, method, path, 20)
             ours = statistics.median(time_requests(port, method, path, args.n))
@@ -160,8 +174,10 @@ def main() -> int:
         if render is None:
             print("page render: skipped (chromium not installed)")
         else:
-            print(f"page showSnapshot (tables + both canvases) median {render:.2f} ms; "
-                  f"budget at refresh_ms={dashboard.refresh_ms}: {render / dashboard.refresh_ms * 100:.1f} %")
+            print(
+                f"page showSnapshot (tables + both canvases) median {render:.2f} ms; "
+                f"budget at refresh_ms={dashboard.refresh_ms}: {render / dashboard.refresh_ms * 100:.1f} %"
+            )
     finally:
         dashboard.stop()
         bare.shutdown()

@@ -77,12 +77,18 @@ class TrueSolid:
 
 
 def box_solid(center, size, yaw_deg: float = 0.0) -> TrueSolid:
-    return TrueSolid("box", center=np.asarray(center, float).reshape(3), size=np.asarray(size, float).reshape(3),
-                     yaw_deg=float(yaw_deg))
+    return TrueSolid(
+        "box",
+        center=np.asarray(center, float).reshape(3),
+        size=np.asarray(size, float).reshape(3),
+        yaw_deg=float(yaw_deg),
+    )
 
 
 def cylinder_solid(center, radius: float, height: float) -> TrueSolid:
-    return TrueSolid("cylinder", center=np.asarray(center, float).reshape(3), radius=float(radius), height=float(height))
+    return TrueSolid(
+        "cylinder", center=np.asarray(center, float).reshape(3), radius=float(radius), height=float(height)
+    )
 
 
 def prism_solid(polygon, z0: float, z1: float) -> TrueSolid:
@@ -95,8 +101,9 @@ def prism_solid(polygon, z0: float, z1: float) -> TrueSolid:
 
 
 def capsule_solid(p0, p1, radius: float) -> TrueSolid:
-    return TrueSolid("capsule", p0=np.asarray(p0, float).reshape(3), p1=np.asarray(p1, float).reshape(3),
-                     radius=float(radius))
+    return TrueSolid(
+        "capsule", p0=np.asarray(p0, float).reshape(3), p1=np.asarray(p1, float).reshape(3), radius=float(radius)
+    )
 
 
 def inside(solid: TrueSolid, points) -> np.ndarray:
@@ -108,7 +115,7 @@ def inside(solid: TrueSolid, points) -> np.ndarray:
         return (np.all(np.abs(local_xy) <= half[:2], axis=1)) & (np.abs(p[:, 2] - solid.center[2]) <= half[2])
     if solid.kind == "cylinder":
         r2 = np.sum((p[:, :2] - solid.center[:2]) ** 2, axis=1)
-        return (r2 <= solid.radius ** 2) & (np.abs(p[:, 2] - solid.center[2]) <= solid.height / 2.0)
+        return (r2 <= solid.radius**2) & (np.abs(p[:, 2] - solid.center[2]) <= solid.height / 2.0)
     if solid.kind == "prism":
         poly = solid.polygon
         ok = (p[:, 2] >= solid.z0) & (p[:, 2] <= solid.z1)
@@ -119,7 +126,7 @@ def inside(solid: TrueSolid, points) -> np.ndarray:
     if solid.kind == "capsule":
         d = solid.p1 - solid.p0
         t = np.clip(((p - solid.p0) @ d) / max(float(d @ d), 1e-12), 0.0, 1.0)
-        return np.sum((p - (solid.p0 + t[:, None] * d)) ** 2, axis=1) <= solid.radius ** 2
+        return np.sum((p - (solid.p0 + t[:, None] * d)) ** 2, axis=1) <= solid.radius**2
     raise ValueError(f"unknown solid kind {solid.kind!r}")
 
 
@@ -127,13 +134,13 @@ def volume_mm3(solid: TrueSolid) -> float:
     if solid.kind == "box":
         return float(np.prod(solid.size))
     if solid.kind == "cylinder":
-        return float(np.pi * solid.radius ** 2 * solid.height)
+        return float(np.pi * solid.radius**2 * solid.height)
     if solid.kind == "prism":
         x, y = solid.polygon[:, 0], solid.polygon[:, 1]
         return float(0.5 * abs(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)) * (solid.z1 - solid.z0))
     if solid.kind == "capsule":
         r = solid.radius
-        return float(np.pi * r * r * np.linalg.norm(solid.p1 - solid.p0) + 4.0 / 3.0 * np.pi * r ** 3)
+        return float(np.pi * r * r * np.linalg.norm(solid.p1 - solid.p0) + 4.0 / 3.0 * np.pi * r**3)
     raise ValueError(f"unknown solid kind {solid.kind!r}")
 
 
@@ -151,7 +158,7 @@ def _support_xy(solid: TrueSolid, u: np.ndarray, z_clip=None) -> float:
             centres = solid.p0 + t * (solid.p1 - solid.p0)
             h = centres[:, 2]
             d = np.maximum(np.maximum(z_clip[0] - h, h - z_clip[1]), 0.0)
-            reach = np.sqrt(np.maximum(solid.radius ** 2 - d ** 2, 0.0))
+            reach = np.sqrt(np.maximum(solid.radius**2 - d**2, 0.0))
             ok = d <= solid.radius
             return float(np.max((centres[ok, :2] @ u) + reach[ok]))
     if solid.kind in ("box", "prism"):
@@ -171,7 +178,10 @@ def z_range(solid: TrueSolid) -> tuple[float, float]:
     if solid.kind == "prism":
         return solid.z0, solid.z1
     if solid.kind == "capsule":
-        return (float(min(solid.p0[2], solid.p1[2]) - solid.radius), float(max(solid.p0[2], solid.p1[2]) + solid.radius))
+        return (
+            float(min(solid.p0[2], solid.p1[2]) - solid.radius),
+            float(max(solid.p0[2], solid.p1[2]) + solid.radius),
+        )
     raise ValueError(f"unknown solid kind {solid.kind!r}")
 
 

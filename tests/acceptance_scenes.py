@@ -35,17 +35,17 @@ FULL = os.environ.get("ASSYS_ACCEPTANCE", "").strip().lower() == "full"
 # Cases per suite: (full size, subset size in make test). Issue 12: >= 1,000 placements,
 # >= 1,000 empty sets, >= 500 mixed scenes (>= 100 non-box), >= 99 % of the uncertainty scenes.
 SIZES = {
-    "detection": (100, 3),      # cases of PLACEMENTS_PER_CASE (10) placements
-    "empty": (100, 3),          # cases of EMPTY_SETS_PER_CASE (10) sets
+    "detection": (100, 3),  # cases of PLACEMENTS_PER_CASE (10) placements
+    "empty": (100, 3),  # cases of EMPTY_SETS_PER_CASE (10) sets
     "mixed": (500, 20),
     "uncertainty": (200, 12),
 }
 # Seeds of different suites never coincide (a case is reproducible from (suite, seed) alone).
 SEED_BASE = {"detection": 1_000_000, "empty": 2_000_000, "mixed": 3_000_000, "uncertainty": 4_000_000}
 
-TOL_MM = 10.0                   # issue 12: boxes contain the truth to within 10 mm
-CALIB_SHIFT_MM = 2.0            # the calibration's acceptance: 2 mm ...
-CALIB_ANGLE_DEG = 0.1           # ... and 0.1 deg
+TOL_MM = 10.0  # issue 12: boxes contain the truth to within 10 mm
+CALIB_SHIFT_MM = 2.0  # the calibration's acceptance: 2 mm ...
+CALIB_ANGLE_DEG = 0.1  # ... and 0.1 deg
 
 
 @dataclass
@@ -69,6 +69,7 @@ def case_seeds(suite: str, full: bool = FULL) -> list[int]:
 # ---------------------------------------------------------------------------------------------
 # Calibration error within acceptance: the detector is given this rig, the renderer the true one.
 # ---------------------------------------------------------------------------------------------
+
 
 def _rotation(axis: np.ndarray, angle_rad: float) -> np.ndarray:
     axis = axis / np.linalg.norm(axis)
@@ -95,6 +96,7 @@ def perturbed_rig(rig, rng: np.random.Generator, shift_mm: float = CALIB_SHIFT_M
 # The judge on the product's answers.
 # ---------------------------------------------------------------------------------------------
 
+
 def voxel_centres(origin_mm, shape, voxel_mm) -> np.ndarray:
     """(nx, ny, nz, 3) centres, the Occupancy convention: origin + (i + 0.5) * voxel."""
     idx = [np.arange(n) for n in shape]
@@ -115,7 +117,7 @@ def own_truth_grid(obstacles, origin_mm, shape, voxel_mm) -> np.ndarray:
                 continue
             sub = voxel_centres(origin + i0 * voxel_mm, tuple(i1 - i0), voxel_mm)
             hit = judge.inside(s, sub.reshape(-1, 3)).reshape(sub.shape[:3])
-            grid[i0[0]:i1[0], i0[1]:i1[1], i0[2]:i1[2]] |= hit
+            grid[i0[0] : i1[0], i0[1] : i1[1], i0[2] : i1[2]] |= hit
     return grid
 
 
@@ -128,8 +130,10 @@ def judge_occupancy(out: Outcome, occupancy, truth_grid: np.ndarray, own_grid: n
         return
     disagree = int(np.count_nonzero(truth_grid != own_grid))
     if disagree:
-        out.fail(f"simulator occupancy_truth and the judge's inside test disagree on {disagree} voxels "
-                 f"(sim {int(truth_grid.sum())}, judge {int(own_grid.sum())})")
+        out.fail(
+            f"simulator occupancy_truth and the judge's inside test disagree on {disagree} voxels "
+            f"(sim {int(truth_grid.sum())}, judge {int(own_grid.sum())})"
+        )
     truth = truth_grid | own_grid
     free_inside = truth & (grid == 0)
     robot_inside = truth & (grid == 2)
@@ -139,8 +143,10 @@ def judge_occupancy(out: Outcome, occupancy, truth_grid: np.ndarray, own_grid: n
         if n:
             i = np.argwhere(bad)[0]
             c = np.asarray(occupancy.origin_mm, float) + (i + 0.5) * occupancy.voxel_mm
-            out.fail(f"{n} voxel(s) inside a true obstacle are {what}, e.g. index {tuple(int(v) for v in i)} "
-                     f"centre {np.round(c, 1).tolist()} mm")
+            out.fail(
+                f"{n} voxel(s) inside a true obstacle are {what}, e.g. index {tuple(int(v) for v in i)} "
+                f"centre {np.round(c, 1).tolist()} mm"
+            )
     n_true = int(np.count_nonzero(truth))
     out.figures["true_voxels"] = n_true
     out.figures["blind_true_voxels"] = int(np.count_nonzero(blind_inside))
@@ -183,10 +189,12 @@ def judge_boxes(out: Outcome, boxes, precise, obstacles, names=None, tol_mm: flo
             else:
                 b = int(np.argmax(overlap[:, o])) if overlap.size else 0
                 e, where = excess[b]
-                out.fail(f"{names[o]} is not contained in any reported box: best box {b} "
-                         f"({'precise' if precise[b] else 'conservative'}) misses it by {e:.1f} mm ({where}); "
-                         f"box centre {np.round(boxes[b].center_mm, 1).tolist()} size {np.round(boxes[b].size_mm, 1).tolist()} "
-                         f"yaw {boxes[b].yaw_deg:.1f}")
+                out.fail(
+                    f"{names[o]} is not contained in any reported box: best box {b} "
+                    f"({'precise' if precise[b] else 'conservative'}) misses it by {e:.1f} mm ({where}); "
+                    f"box centre {np.round(boxes[b].center_mm, 1).tolist()} size {np.round(boxes[b].size_mm, 1).tolist()} "
+                    f"yaw {boxes[b].yaw_deg:.1f}"
+                )
         per_obstacle.append(holders)
     for b, box in enumerate(boxes):
         if not precise[b] or not overlap.shape[1] or overlap[b].max() <= 0:
@@ -194,8 +202,10 @@ def judge_boxes(out: Outcome, boxes, precise, obstacles, names=None, tol_mm: flo
         o = int(np.argmax(overlap[b]))
         e, where = judge.containment_excess_mm(box, obstacles[o], z_clip)
         if e > tol_mm:
-            out.fail(f"wrong box: box {b} ({'precise' if precise[b] else 'conservative'}) overlaps {names[o]} "
-                     f"but misses it by {e:.1f} mm ({where})")
+            out.fail(
+                f"wrong box: box {b} ({'precise' if precise[b] else 'conservative'}) overlaps {names[o]} "
+                f"but misses it by {e:.1f} mm ({where})"
+            )
     out.figures["n_boxes"] = len(boxes)
     out.figures["n_precise"] = int(sum(bool(p) for p in precise))
     out.figures["holders"] = per_obstacle
@@ -220,6 +230,7 @@ def _obstacle_samples(solids, n: int = 400, z_clip=None) -> np.ndarray:
 # The simulator and the product, read through one small adapter each (their APIs are another
 # helper's; only these functions know the names).
 # ---------------------------------------------------------------------------------------------
+
 
 def sim_rig():
     from assys.sim import default_rig
@@ -323,6 +334,7 @@ def obstacles_of(reconstruction) -> tuple[list, list]:
 # The cases.
 # ---------------------------------------------------------------------------------------------
 
+
 def run_case(suite: str, seed: int) -> Outcome:
     """Run one case of a suite; an exception inside the product is a failure naming the seed."""
     out = Outcome(suite, seed)
@@ -340,7 +352,7 @@ def run_case(suite: str, seed: int) -> Outcome:
 NOISE_SIGMA = 2.0
 JPEG_QUALITY = 80
 FLOOR_KINDS = ("tiles", "stone", "asphalt", "light")
-JITTER_PX = 0.5                 # issue 12: sub-pixel camera jitter up to 0.5 px
+JITTER_PX = 0.5  # issue 12: sub-pixel camera jitter up to 0.5 px
 
 
 _RENDERERS: dict = {}
@@ -394,9 +406,20 @@ def _floors() -> list:
         out.append(Floor(kind=kind, seed=11 * k))
         style = ("white", "yellow", "hazard", "hazard")[k]
         x = lo[0] + (0.3 + 0.15 * k) * (hi[0] - lo[0])
-        out.append(Floor(kind=kind, seed=11 * k + 5, lines=(
-            PaintedLine((x, lo[1] - 600.0), (x + 150.0 * (k - 1.5), hi[1] + 600.0), width_mm=100.0, style=style),
-            PaintedLine((lo[0] - 600.0, 0.4 * lo[1]), (hi[0] + 600.0, 0.2 * hi[1]), width_mm=80.0, style="yellow"))))
+        out.append(
+            Floor(
+                kind=kind,
+                seed=11 * k + 5,
+                lines=(
+                    PaintedLine(
+                        (x, lo[1] - 600.0), (x + 150.0 * (k - 1.5), hi[1] + 600.0), width_mm=100.0, style=style
+                    ),
+                    PaintedLine(
+                        (lo[0] - 600.0, 0.4 * lo[1]), (hi[0] + 600.0, 0.2 * hi[1]), width_mm=80.0, style="yellow"
+                    ),
+                ),
+            )
+        )
     return out
 
 
@@ -471,8 +494,10 @@ def detection_case(out: Outcome, rng: np.random.Generator) -> None:
         scene = replace(empty, obstacles=(piece,), exposure=_exposures(rng, n), jitter_px=_jitter(rng, n))
         watch = detector.watch(_render(rig, scene, rng))
         held = bool(watch.present)
-        what = (f"placement {k}: {colour} {diameter:.0f} mm x {height:.0f} mm cylinder at ({x:.0f}, {y:.0f}) "
-                f"on a {floor.kind} floor{' with painted lines' if floor.lines else ''}")
+        what = (
+            f"placement {k}: {colour} {diameter:.0f} mm x {height:.0f} mm cylinder at ({x:.0f}, {y:.0f}) "
+            f"on a {floor.kind} floor{' with painted lines' if floor.lines else ''}"
+        )
         placements.append(dict(colour=colour, diameter_mm=diameter, height_mm=round(height), held=held))
         if not held:
             out.fail(f"not held: {what}")
@@ -500,10 +525,18 @@ def _outside_lamp(rng):
     out = float(rng.uniform(1400, 2200))
     along = float(rng.uniform(-300, 300))
     centre = (lo[:2] + hi[:2]) / 2.0
-    xy = {0: (lo[0] - out, centre[1] + along), 1: (hi[0] + out, centre[1] + along),
-          2: (centre[0] + along, lo[1] - out), 3: (centre[0] + along, hi[1] + out)}[side]
-    lamp = Light((float(xy[0]), float(xy[1]), float(rng.uniform(2400, 3000))), intensity=float(rng.uniform(1.0, 2.0)),
-                 size_mm=(0.0, 0.0) if rng.random() < 0.5 else (300.0, 300.0), samples=9)
+    xy = {
+        0: (lo[0] - out, centre[1] + along),
+        1: (hi[0] + out, centre[1] + along),
+        2: (centre[0] + along, lo[1] - out),
+        3: (centre[0] + along, hi[1] + out),
+    }[side]
+    lamp = Light(
+        (float(xy[0]), float(xy[1]), float(rng.uniform(2400, 3000))),
+        intensity=float(rng.uniform(1.0, 2.0)),
+        size_mm=(0.0, 0.0) if rng.random() < 0.5 else (300.0, 300.0),
+        samples=9,
+    )
     return side, lamp
 
 
@@ -524,8 +557,13 @@ def _outside_thing(rng, side: int, lamp):
         inward = np.array([0.0, 1.0 if side == 2 else -1.0])
         xy = np.array([lx + along, lo[1] - gap - reach if side == 2 else hi[1] + gap + reach])
     if rng.random() < 0.6:
-        return person(float(xy[0]), float(xy[1]), float(rng.uniform(-180, 180)),
-                      height_mm=float(rng.uniform(1600, 1900)), arms_out=float(rng.uniform(0, 0.4)))
+        return person(
+            float(xy[0]),
+            float(xy[1]),
+            float(rng.uniform(-180, 180)),
+            height_mm=float(rng.uniform(1600, 1900)),
+            arms_out=float(rng.uniform(0, 0.4)),
+        )
     yaw = float(np.degrees(np.arctan2(inward[1], inward[0])) + 90.0)  # long side along the edge
     return shelf(float(xy[0]), float(xy[1]), yaw, size_mm=(800.0, 300.0, float(rng.uniform(1400, 2000))))
 
@@ -543,10 +581,12 @@ def _label_diagnosis(rig, scene, watch) -> str:
         fg = labels == 1
         floor = truth.category == 0
         shadow = floor & truth.shadow
-        parts.append(f"{rig.names[v]}: FOREGROUND on shadowed floor {int(np.count_nonzero(fg & shadow))}/"
-                     f"{int(np.count_nonzero(shadow))} px (SHADOW {int(np.count_nonzero((labels == 2) & shadow))}), "
-                     f"on lit floor {int(np.count_nonzero(fg & floor & ~truth.shadow))} px, on the outside thing "
-                     f"{int(np.count_nonzero(fg & (truth.category == 4)))}/{int(np.count_nonzero(truth.category == 4))} px")
+        parts.append(
+            f"{rig.names[v]}: FOREGROUND on shadowed floor {int(np.count_nonzero(fg & shadow))}/"
+            f"{int(np.count_nonzero(shadow))} px (SHADOW {int(np.count_nonzero((labels == 2) & shadow))}), "
+            f"on lit floor {int(np.count_nonzero(fg & floor & ~truth.shadow))} px, on the outside thing "
+            f"{int(np.count_nonzero(fg & (truth.category == 4)))}/{int(np.count_nonzero(truth.category == 4))} px"
+        )
     return "; ".join(parts) if parts else "no per-view labels to diagnose"
 
 
@@ -579,10 +619,14 @@ def empty_case(out: Outcome, rng: np.random.Generator) -> None:
             where = ""
             if occ is not None and occ.clusters:
                 c = max(occ.clusters, key=lambda c: c.volume_mm3)
-                where = (f"; largest cluster {c.volume_mm3 / 1e6:.2f} L at "
-                         f"{np.round(c.box.center_mm).tolist()} size {np.round(c.box.size_mm).tolist()}")
-            out.fail(f"hold in the empty cell, set {k}: {floor.kind} floor, "
-                     f"{'a ' + outside[0].kind + ' outside' if outside else 'nothing outside'}{where}; {diag}")
+                where = (
+                    f"; largest cluster {c.volume_mm3 / 1e6:.2f} L at "
+                    f"{np.round(c.box.center_mm).tolist()} size {np.round(c.box.size_mm).tolist()}"
+                )
+            out.fail(
+                f"hold in the empty cell, set {k}: {floor.kind} floor, "
+                f"{'a ' + outside[0].kind + ' outside' if outside else 'nothing outside'}{where}; {diag}"
+            )
     out.figures["holds"] = holds
 
 
@@ -628,10 +672,19 @@ def mixed_scene(rng):
     if kind == "taped box":
         labels = ()
         if rng.random() < 0.5:
-            labels = (Label(center_mm=tuple(rng.uniform(-0.2, 0.2, 2) * size[:2]), size_mm=(100.0, 70.0),
-                            angle_deg=float(rng.uniform(-20, 20)), seed=int(rng.integers(100))),)
-        mat = cardboard_box(seed=int(rng.integers(100)), labels=labels,
-                            tape=Tape(width_mm=float(rng.uniform(40, 60)), offset_mm=float(rng.uniform(-0.1, 0.1) * size[1])))
+            labels = (
+                Label(
+                    center_mm=tuple(rng.uniform(-0.2, 0.2, 2) * size[:2]),
+                    size_mm=(100.0, 70.0),
+                    angle_deg=float(rng.uniform(-20, 20)),
+                    seed=int(rng.integers(100)),
+                ),
+            )
+        mat = cardboard_box(
+            seed=int(rng.integers(100)),
+            labels=labels,
+            tape=Tape(width_mm=float(rng.uniform(40, 60)), offset_mm=float(rng.uniform(-0.1, 0.1) * size[1])),
+        )
     dims = rng.uniform(0, 1, 6)  # the shape's own proportions, drawn once (placement is redrawn)
 
     def make(x, y, yaw):
@@ -643,13 +696,30 @@ def mixed_scene(rng):
             k = 3 + int(dims[0] * 5)
             ang = np.linspace(0, 2 * np.pi, k, endpoint=False) + yaw + (dims[1] - 0.5) * (np.pi / k)
             rad = 100 + 200 * dims[2]
-            return prism_obstacle(np.column_stack([x + rad * np.cos(ang), y + rad * np.sin(ang)]), 150 + 650 * dims[3], mat)
+            return prism_obstacle(
+                np.column_stack([x + rad * np.cos(ang), y + rad * np.sin(ang)]), 150 + 650 * dims[3], mat
+            )
         if kind == "l_shape":
-            return l_shape(x, y, yaw, long_mm=400 + 400 * dims[0], short_mm=300 + 300 * dims[1],
-                           width_mm=150 + 100 * dims[2], height_mm=200 + 500 * dims[3], material=mat)
+            return l_shape(
+                x,
+                y,
+                yaw,
+                long_mm=400 + 400 * dims[0],
+                short_mm=300 + 300 * dims[1],
+                width_mm=150 + 100 * dims[2],
+                height_mm=200 + 500 * dims[3],
+                material=mat,
+            )
         if kind == "table":
-            return table(x, y, yaw, top_mm=(600 + 400 * dims[0], 400 + 300 * dims[1]), height_mm=600 + 300 * dims[2],
-                         overhang_mm=50 + 100 * dims[3], material=mat)
+            return table(
+                x,
+                y,
+                yaw,
+                top_mm=(600 + 400 * dims[0], 400 + 300 * dims[1]),
+                height_mm=600 + 300 * dims[2],
+                overhang_mm=50 + 100 * dims[3],
+                material=mat,
+            )
         return person(x, y, yaw, height_mm=1500 + 400 * dims[0], material=mat, arms_out=float(dims[1]))
 
     # Wholly inside the guarded volume's footprint: the occupancy ends at its bounds, and the
@@ -666,11 +736,15 @@ def mixed_scene(rng):
         lo, hi = main.aabb()
         for _ in range(20):
             x2, y2 = (float(v) for v in rng.uniform(OBSTACLE_REGION_MIN_MM - 200, OBSTACLE_REGION_MAX_MM + 200))
-            if (x2 < lo[0] - 450 or x2 > hi[0] + 450 or y2 < lo[1] - 450 or y2 > hi[1] + 450):
+            if x2 < lo[0] - 450 or x2 > hi[0] + 450 or y2 < lo[1] - 450 or y2 > hi[1] + 450:
                 m2 = Material(color_bgr=_random_colour(rng))
                 if rng.random() < 0.5:
-                    second = box_obstacle(Box.on_floor(x2, y2, rng.uniform([100, 100, 100], [250, 250, 400]),
-                                                       float(rng.uniform(-180, 180))), m2)
+                    second = box_obstacle(
+                        Box.on_floor(
+                            x2, y2, rng.uniform([100, 100, 100], [250, 250, 400]), float(rng.uniform(-180, 180))
+                        ),
+                        m2,
+                    )
                 else:
                     second = cylinder_obstacle(x2, y2, float(rng.uniform(70, 200)), float(rng.uniform(300, 1000)), m2)
                 if _inside_footprint(second):
@@ -681,8 +755,9 @@ def mixed_scene(rng):
         side, lamp = _outside_lamp(rng)
         outside, extra = (_outside_thing(rng, side, lamp),), (lamp,)
     empty = CellScene(floor=_random_floor(rng), lighting=_random_lighting(rng, extra=extra))
-    scene = replace(empty, obstacles=tuple(obstacles), outside=outside, exposure=_exposures(rng, n),
-                    jitter_px=_jitter(rng, n))
+    scene = replace(
+        empty, obstacles=tuple(obstacles), outside=outside, exposure=_exposures(rng, n), jitter_px=_jitter(rng, n)
+    )
     return scene, empty, kind, len(obstacles) == 1
 
 
@@ -731,8 +806,10 @@ def mixed_case(out: Outcome, rng: np.random.Generator) -> None:
             err = judge.top_corner_errors_mm(boxes[exact[0]], t.center, t.size, t.yaw_deg)
             out.figures["precise_corner_err_mm"] = [float(e) for e in err]
         else:
-            out.figures["precise_refused"] = [f"[mixed seed {out.seed}] {kind}: precise box not accepted "
-                                              f"({getattr(rec, 'reason', '') or 'no reason given'})"]
+            out.figures["precise_refused"] = [
+                f"[mixed seed {out.seed}] {kind}: precise box not accepted "
+                f"({getattr(rec, 'reason', '') or 'no reason given'})"
+            ]
 
 
 def uncertainty_case(out: Outcome, rng: np.random.Generator) -> None:
@@ -779,8 +856,10 @@ def uncertainty_case(out: Outcome, rng: np.random.Generator) -> None:
     worst = float(err.max())
     out.figures.update(within=worst <= 3.0 * u, worst_err_mm=worst, uncertainty_mm=u, worst_ratio=worst / u)
     if worst > 3.0 * u:
-        out.fail(f"true top corner {worst:.1f} mm from the box's, outside 3 x uncertainty ({3 * u:.1f} mm); "
-                 f"box size {np.round(truth.size_mm).tolist()} at ({x:.0f}, {y:.0f})")
+        out.fail(
+            f"true top corner {worst:.1f} mm from the box's, outside 3 x uncertainty ({3 * u:.1f} mm); "
+            f"box size {np.round(truth.size_mm).tolist()} at ({x:.0f}, {y:.0f})"
+        )
 
 
 CASES = {"detection": detection_case, "empty": empty_case, "mixed": mixed_case, "uncertainty": uncertainty_case}
@@ -790,6 +869,7 @@ SUITES = tuple(CASES)
 # ---------------------------------------------------------------------------------------------
 # Figures over a suite's outcomes.
 # ---------------------------------------------------------------------------------------------
+
 
 def _q(values, q):
     values = [v for v in values if v is not None and np.isfinite(v)]

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from acceptance_judge import (
     box_contains,
     box_solid,
@@ -17,6 +16,7 @@ from acceptance_judge import (
     top_corner_errors_mm,
     volume_mm3,
 )
+
 from assys import Box
 
 

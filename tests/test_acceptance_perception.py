@@ -20,26 +20,22 @@ from __future__ import annotations
 
 import functools
 
+import acceptance_scenes as acc
 import numpy as np
 import pytest
-
-import acceptance_scenes as acc
 
 MAX_LISTED = 12
 
 # Bounds the product does not meet yet, with the figure measured when this was committed and
 # whom it waits for. strict: the mark must go as soon as the bound is met (an XPASS fails).
 WAITING = {
-    "test_no_hold_in_the_empty_cell":
-        "14 holds in 30 empty sets (subset, 2026-12-17 04:35 UTC): about 12 % of the floor in the shadow of a "
-        "person or shelf outside the volume is labelled FOREGROUND in every view - waiting for change "
-        "(/work/notes/bugs-change.md)",
-    "test_precise_box_accepted_for_plain_and_taped_boxes":
-        "precise box accepted for 0 of 8 lone plain/taped boxes (subset, 04:35 UTC; 'does not cover the "
-        "silhouette', conservative box handed on) - waiting for perception",
-    "test_uncertainty_covers_the_true_corners_with_calibration_error":
-        "no precise box in any of 12 scenes with poses off by 2 mm / 0.1 deg (subset, 04:35 UTC), nothing to "
-        "score - waiting for perception",
+    "test_no_hold_in_the_empty_cell": "14 holds in 30 empty sets (subset, 2026-12-17 04:35 UTC): about 12 % of the floor in the shadow of a "
+    "person or shelf outside the volume is labelled FOREGROUND in every view - waiting for change "
+    "(/work/notes/bugs-change.md)",
+    "test_precise_box_accepted_for_plain_and_taped_boxes": "precise box accepted for 0 of 8 lone plain/taped boxes (subset, 04:35 UTC; 'does not cover the "
+    "silhouette', conservative box handed on) - waiting for perception",
+    "test_uncertainty_covers_the_true_corners_with_calibration_error": "no precise box in any of 12 scenes with poses off by 2 mm / 0.1 deg (subset, 04:35 UTC), nothing to "
+    "score - waiting for perception",
 }
 
 
@@ -80,12 +76,13 @@ def test_test_pieces_are_what_they_claim():
         empty = CellScene(floor=floor, lighting=acc._random_lighting(np.random.default_rng(1)))
         before = renderer.render_all(empty)
         for colour, near in ((FLOOR_GREY, True), (DARK_BGR, False), (WHITE_BGR, False)):
-            after = renderer.render_all(replace(empty, obstacles=(
-                cylinder_obstacle(900.0, 0.0, 200.0, 300.0, Material(color_bgr=colour)),)))
+            after = renderer.render_all(
+                replace(empty, obstacles=(cylinder_obstacle(900.0, 0.0, 200.0, 300.0, Material(color_bgr=colour)),))
+            )
             for v, cam in enumerate(rig.cameras):
                 u, w = np.round(cam.project(np.array([[900.0, 0.0, 300.0]]))[0]).astype(int)
-                top = after[v][w - 5:w + 6, u - 5:u + 6].reshape(-1, 3).mean(axis=0)
-                floor_there = before[v][w - 40:w + 41, u - 40:u + 41].reshape(-1, 3).mean(axis=0)
+                top = after[v][w - 5 : w + 6, u - 5 : u + 6].reshape(-1, 3).mean(axis=0)
+                floor_there = before[v][w - 40 : w + 41, u - 40 : u + 41].reshape(-1, 3).mean(axis=0)
                 d = float(np.abs(top - floor_there).max())
                 assert (d <= 12.0) if near else (d >= 40.0), (floor.kind, colour, v, top, floor_there)
 
@@ -131,12 +128,16 @@ def test_never_a_wrong_box():
 def test_precise_box_accepted_for_plain_and_taped_boxes():
     outs = outcomes("mixed")
     s = acc.summarise("mixed", outs)
-    print(f"\nprecise boxes: {s['precise_accepted']}/{s['precise_eligible']} accepted; corner error median "
-          f"{s['precise_corner_err_median_mm']:.1f} mm, p95 {s['precise_corner_err_p95_mm']:.1f} mm")
+    print(
+        f"\nprecise boxes: {s['precise_accepted']}/{s['precise_eligible']} accepted; corner error median "
+        f"{s['precise_corner_err_median_mm']:.1f} mm, p95 {s['precise_corner_err_p95_mm']:.1f} mm"
+    )
     assert s["precise_eligible"] >= 0.2 * s["scenes"], f"only {s['precise_eligible']} plain/taped box scenes"
     assert s["precise_accepted"] >= 0.8 * s["precise_eligible"], _report(
         f"precise box accepted in {s['precise_accepted']}/{s['precise_eligible']} (< 80 %)",
-        [m for o in outs for m in o.figures.get("precise_refused", [])], s)
+        [m for o in outs for m in o.figures.get("precise_refused", [])],
+        s,
+    )
 
 
 @waiting("test_uncertainty_covers_the_true_corners_with_calibration_error")
@@ -145,11 +146,12 @@ def test_uncertainty_covers_the_true_corners_with_calibration_error():
     s = acc.summarise("uncertainty", outs)
     print(f"\nuncertainty: {s}")
     # A percentage needs a denominator: at least half the scenes must give a precise box to score.
-    assert s["scored"] >= 0.5 * s["scenes"], _report(f"only {s['scored']} of {s['scenes']} scenes scored",
-                                                     _failures(outs), s)
+    assert s["scored"] >= 0.5 * s["scenes"], _report(
+        f"only {s['scored']} of {s['scenes']} scenes scored", _failures(outs), s
+    )
     missed = [m for m in _failures(outs) if "outside 3 x uncertainty" in m]
     assert s["within"] >= 0.99 * s["scored"], _report(
-        f"true corners within 3 x uncertainty_mm in {s['within']}/{s['scored']} (< 99 %)", missed, s)
+        f"true corners within 3 x uncertainty_mm in {s['within']}/{s['scored']} (< 99 %)", missed, s
+    )
     other = [m for m in _failures(outs) if "outside 3 x uncertainty" not in m]
     assert not other, _report("uncertainty scenes", other, s)
-

@@ -20,8 +20,19 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "python" / "assys"
 
-BELOW_SUPERVISOR = ("robot", "cameras", "perception", "avoidance", "geometry", "corners", "matching",
-                    "transforms", "box", "config_tables", "calibration")
+BELOW_SUPERVISOR = (
+    "robot",
+    "cameras",
+    "perception",
+    "avoidance",
+    "geometry",
+    "corners",
+    "matching",
+    "transforms",
+    "box",
+    "config_tables",
+    "calibration",
+)
 PRODUCT = BELOW_SUPERVISOR + ("supervisor", "web")
 
 
@@ -42,7 +53,7 @@ def imports_of(path: Path) -> set:
             found.update(alias.name for alias in node.names if alias.name.split(".")[0] == "assys")
         elif isinstance(node, ast.ImportFrom):
             if node.level:
-                base = package[:len(package) - node.level + 1]
+                base = package[: len(package) - node.level + 1]
                 target = ".".join(base + ([node.module] if node.module else []))
             else:
                 target = node.module or ""
@@ -78,11 +89,18 @@ def test_the_import_reader_sees_relative_lazy_and_package_imports(tmp_path, monk
     pkg = tmp_path / "assys" / "robot"
     pkg.mkdir(parents=True)
     source = pkg / "x.py"
-    source.write_text("import numpy\nfrom .link import A\nfrom .. import sim\n"
-                      "def f():\n    from ..app.run import build_supervisor\n")
+    source.write_text(
+        "import numpy\nfrom .link import A\nfrom .. import sim\ndef f():\n    from ..app.run import build_supervisor\n"
+    )
     monkeypatch.setattr(__import__(__name__), "PACKAGE", tmp_path / "assys")
-    assert imports_of(source) == {"assys.robot.link", "assys.robot.link.A", "assys", "assys.sim",
-                                  "assys.app.run", "assys.app.run.build_supervisor"}
+    assert imports_of(source) == {
+        "assys.robot.link",
+        "assys.robot.link.A",
+        "assys",
+        "assys.sim",
+        "assys.app.run",
+        "assys.app.run.build_supervisor",
+    }
 
 
 def test_only_app_imports_the_simulator():

@@ -19,14 +19,17 @@ def _brute_segment_box(p0, p1, box, n=5001):
     return max(0.0, float(box.distance(pts).min()))
 
 
-@pytest.mark.parametrize("p0, p1, expected", [
-    ((300, 0, 0), (300, 0, 500), 200.0),            # parallel to a face, 200 mm out
-    ((-300, 150, 0), (300, 150, 0), 50.0),          # passes 50 mm beside the +y face
-    ((200, 200, 0), (300, 300, 0), math.hypot(100, 100)),  # from the vertical edge's diagonal
-    ((0, 0, 200), (0, 0, 300), 100.0),              # above the top
-    ((-500, 0, 0), (500, 0, 0), 0.0),               # straight through
-    ((200, 300, 300), (200, 300, 300), math.sqrt(100**2 + 200**2 + 200**2)),  # degenerate: a point to a corner
-])
+@pytest.mark.parametrize(
+    "p0, p1, expected",
+    [
+        ((300, 0, 0), (300, 0, 500), 200.0),  # parallel to a face, 200 mm out
+        ((-300, 150, 0), (300, 150, 0), 50.0),  # passes 50 mm beside the +y face
+        ((200, 200, 0), (300, 300, 0), math.hypot(100, 100)),  # from the vertical edge's diagonal
+        ((0, 0, 200), (0, 0, 300), 100.0),  # above the top
+        ((-500, 0, 0), (500, 0, 0), 0.0),  # straight through
+        ((200, 300, 300), (200, 300, 300), math.sqrt(100**2 + 200**2 + 200**2)),  # degenerate: a point to a corner
+    ],
+)
 def test_segment_box_distance_hand_cases(p0, p1, expected):
     box = Box([0, 0, 0], [200, 200, 200])  # half sizes 100
     assert segment_box_distance(p0, p1, box) == pytest.approx(expected, abs=1e-9)
@@ -53,8 +56,15 @@ def test_tool_capsule_points_back_along_minus_tool_z():
     np.testing.assert_allclose(axis[1], [350, 0, 300], atol=1e-9)
 
 
-@pytest.mark.parametrize("kwargs", [dict(length_mm=-1, radius_mm=10), dict(length_mm=0, radius_mm=10),
-                                    dict(length_mm=100, radius_mm=-5), dict(length_mm=float("nan"), radius_mm=1)])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(length_mm=-1, radius_mm=10),
+        dict(length_mm=0, radius_mm=10),
+        dict(length_mm=100, radius_mm=-5),
+        dict(length_mm=float("nan"), radius_mm=1),
+    ],
+)
 def test_tool_rejects_bad_sizes(kwargs):
     with pytest.raises(ValueError, match="Tool"):
         Tool(**kwargs)
@@ -153,6 +163,7 @@ def test_certificate_is_never_optimistic_against_dense_sampling():
         ok, _ = model.motion_is_clear(a, qa, b, qb)
         # dense resampling with matrix slerp (scipy-free) of the tool axis
         from assys.transforms import rotation_from_wpr
+
         ra, rb = rotation_from_wpr(*wa), rotation_from_wpr(*wb)
         rel = ra.T @ rb
         ang = math.acos(np.clip((np.trace(rel) - 1) / 2, -1, 1))

@@ -28,30 +28,67 @@ INF = math.inf
 
 # --- membership functions: (x, expected) tables computed by hand ----------------------------
 
-@pytest.mark.parametrize("x, expected", [
-    (-30.0, 0.0), (-25.0, 0.0), (-12.5, 0.5), (-5.0, 0.8), (0.0, 1.0), (10.0, 0.6), (25.0, 0.0), (40.0, 0.0),
-])
+
+@pytest.mark.parametrize(
+    "x, expected",
+    [
+        (-30.0, 0.0),
+        (-25.0, 0.0),
+        (-12.5, 0.5),
+        (-5.0, 0.8),
+        (0.0, 1.0),
+        (10.0, 0.6),
+        (25.0, 0.0),
+        (40.0, 0.0),
+    ],
+)
 def test_triangle_contact_table(x, expected):
     assert Triangle("contact", -25, 0, 25).membership(x) == pytest.approx(expected, abs=1e-12)
 
 
-@pytest.mark.parametrize("x, expected", [
-    (-100.0, 0.0), (15.0, 0.0), (20.0, 0.25), (35.0, 1.0), (50.0, 1.0), (60.0, 1.0), (75.0, 0.5), (90.0, 0.0),
-])
+@pytest.mark.parametrize(
+    "x, expected",
+    [
+        (-100.0, 0.0),
+        (15.0, 0.0),
+        (20.0, 0.25),
+        (35.0, 1.0),
+        (50.0, 1.0),
+        (60.0, 1.0),
+        (75.0, 0.5),
+        (90.0, 0.0),
+    ],
+)
 def test_trapezoid_close_table(x, expected):
     assert Trapezoid("close", 15, 35, 60, 90).membership(x) == pytest.approx(expected, abs=1e-12)
 
 
-@pytest.mark.parametrize("x, expected", [
-    (-1e9, 1.0), (-50.0, 1.0), (-40.0, 0.6), (-37.5, 0.5), (-25.0, 0.0), (0.0, 0.0),
-])
+@pytest.mark.parametrize(
+    "x, expected",
+    [
+        (-1e9, 1.0),
+        (-50.0, 1.0),
+        (-40.0, 0.6),
+        (-37.5, 0.5),
+        (-25.0, 0.0),
+        (0.0, 0.0),
+    ],
+)
 def test_open_trapezoid_left_table(x, expected):
     assert Trapezoid("far_neg", -INF, -INF, -50, -25).membership(x) == pytest.approx(expected, abs=1e-12)
 
 
-@pytest.mark.parametrize("x, expected", [
-    (0.0, 0.0), (25.0, 0.0), (30.0, 0.2), (45.0, 0.8), (50.0, 1.0), (1e9, 1.0),
-])
+@pytest.mark.parametrize(
+    "x, expected",
+    [
+        (0.0, 0.0),
+        (25.0, 0.0),
+        (30.0, 0.2),
+        (45.0, 0.8),
+        (50.0, 1.0),
+        (1e9, 1.0),
+    ],
+)
 def test_open_trapezoid_right_table(x, expected):
     assert Trapezoid("far_pos", 25, 50, INF, INF).membership(x) == pytest.approx(expected, abs=1e-12)
 
@@ -60,8 +97,16 @@ def test_shipped_gap_labels_table():
     eng = default_engine()
     gap = eng.inputs["gap_px"]
     # free gap (mm): very_close, close, not_close, far (chapter Fig. 7 labels), by hand
-    table = {-15.0: (0.5, 0, 0, 0), 0.0: (1, 0, 0, 0), 25.0: (0.5, 0.5, 0, 0), 50.0: (0, 1, 0, 0),
-             75.0: (0, 0.5, 0.5, 0), 120.0: (0, 0, 1, 0), 175.0: (0, 0, 0.5, 0.5), 500.0: (0, 0, 0, 1)}
+    table = {
+        -15.0: (0.5, 0, 0, 0),
+        0.0: (1, 0, 0, 0),
+        25.0: (0.5, 0.5, 0, 0),
+        50.0: (0, 1, 0, 0),
+        75.0: (0, 0.5, 0.5, 0),
+        120.0: (0, 0, 1, 0),
+        175.0: (0, 0, 0.5, 0.5),
+        500.0: (0, 0, 0, 1),
+    }
     for x, expected in table.items():
         got = tuple(gap.term(n).membership(x) for n in ("very_close", "close", "not_close", "far"))
         assert got == pytest.approx(expected, abs=1e-12), x
@@ -69,17 +114,25 @@ def test_shipped_gap_labels_table():
 
 # --- rule firing: T-norm product, S-norm max, Sugeno weighted average -----------------------
 
+
 def _toy_engine() -> Engine:
     eng = Engine("toy")
-    eng.add_input(InputVariable("a", -INF, INF, [Trapezoid("low", -INF, -INF, 0, 10), Trapezoid("high", 0, 10, INF, INF)]))
-    eng.add_input(InputVariable("b", -INF, INF, [Trapezoid("low", -INF, -INF, 0, 10), Trapezoid("high", 0, 10, INF, INF)]))
+    eng.add_input(
+        InputVariable("a", -INF, INF, [Trapezoid("low", -INF, -INF, 0, 10), Trapezoid("high", 0, 10, INF, INF)])
+    )
+    eng.add_input(
+        InputVariable("b", -INF, INF, [Trapezoid("low", -INF, -INF, 0, 10), Trapezoid("high", 0, 10, INF, INF)])
+    )
     eng.add_output(OutputVariable("y", -100, 100, [Constant("neg", -30), Constant("small", 5), Constant("big", 30)]))
-    eng.add_block("rules", [
-        "if a is high and b is high then y is big",
-        "if a is low or b is low then y is neg",
-        "if a is not high or b is not low then y is small",
-        "if a is high and b is not high then y is big with 0.5",
-    ])
+    eng.add_block(
+        "rules",
+        [
+            "if a is high and b is high then y is big",
+            "if a is low or b is low then y is neg",
+            "if a is not high or b is not low then y is small",
+            "if a is high and b is not high then y is big with 0.5",
+        ],
+    )
     return eng.validate()
 
 
@@ -104,15 +157,28 @@ def test_rule_firing_matches_hand_computation(a, b):
 
 def test_no_rule_fires_gives_the_default():
     eng = Engine("quiet")
-    eng.add_input(InputVariable("a", -INF, INF, [Trapezoid("low", -INF, -INF, 0, 10), Trapezoid("high", 0, 10, INF, INF)]))
+    eng.add_input(
+        InputVariable("a", -INF, INF, [Trapezoid("low", -INF, -INF, 0, 10), Trapezoid("high", 0, 10, INF, INF)])
+    )
     eng.add_output(OutputVariable("y", -10, 10, [Constant("one", 1)], default=-2))
     eng.add_block("rules", ["if a is high then y is one"])
     assert eng.process({"a": -5.0})["y"] == -2.0
     assert eng.compile()([-5.0]) == ([-2.0], [0.0])
 
 
-@pytest.mark.parametrize("ex, expected", [(0.0, 0.0), (10.0, 10.0), (-20.0, -20.0), (37.0, 37.0), (49.0, 49.0),
-                                          (50.0, 50.0), (400.0, 50.0), (-400.0, -50.0)])
+@pytest.mark.parametrize(
+    "ex, expected",
+    [
+        (0.0, 0.0),
+        (10.0, 10.0),
+        (-20.0, -20.0),
+        (37.0, 37.0),
+        (49.0, 49.0),
+        (50.0, 50.0),
+        (400.0, 50.0),
+        (-400.0, -50.0),
+    ],
+)
 def test_attraction_far_from_boxes_is_the_clipped_distance(ex, expected):
     # contact / close / far form a partition of unity whose singletons sit at 0, step/2, step:
     # the Sugeno average interpolates linearly, i.e. dx = clip(ex, -50, 50) (hand-derived)
@@ -134,9 +200,22 @@ def _far_from_boxes(**values):
 def _at_px_side(**values):
     # TCP 5 mm (free gap) outside the +x side, mid-height of a 300 x 300 x 400 box (grown),
     # the straight way to the goal runs through the box (line_gap < 0)
-    base = dict(ex=-600.0, ey=0.0, ez=0.0, gap_px=5.0, gap_nx=-305.0, gap_py=-150.0, gap_ny=-150.0,
-                span_x=5.0, span_y=-150.0, gap_top=-200.0, gap_box=5.0, line_gap=-45.0,
-                way_top=-100.0, way_turn=0.0)
+    base = dict(
+        ex=-600.0,
+        ey=0.0,
+        ez=0.0,
+        gap_px=5.0,
+        gap_nx=-305.0,
+        gap_py=-150.0,
+        gap_ny=-150.0,
+        span_x=5.0,
+        span_y=-150.0,
+        gap_top=-200.0,
+        gap_box=5.0,
+        line_gap=-45.0,
+        way_top=-100.0,
+        way_turn=0.0,
+    )
     base.update(values)
     return base
 
@@ -179,28 +258,57 @@ def test_side_way_shorter_goes_round_the_edge_by_the_shorter_turn(way_turn, dy):
 def test_close_to_ny_side_creeps_towards_it_and_tilts_about_x():
     # 50 mm outside the -y side ('close' = 1): creep +5 towards it (+y), rise, rx = +90
     eng = default_engine()
-    v = dict(ex=0.0, ey=600.0, ez=0.0, gap_px=-150.0, gap_nx=-150.0, gap_py=-350.0, gap_ny=50.0,
-             span_x=-150.0, span_y=50.0, gap_top=-200.0, gap_box=50.0, line_gap=-45.0, way_top=-80.0,
-             way_turn=0.0)
+    v = dict(
+        ex=0.0,
+        ey=600.0,
+        ez=0.0,
+        gap_px=-150.0,
+        gap_nx=-150.0,
+        gap_py=-350.0,
+        gap_ny=50.0,
+        span_x=-150.0,
+        span_y=50.0,
+        gap_top=-200.0,
+        gap_box=50.0,
+        line_gap=-45.0,
+        way_top=-80.0,
+        way_turn=0.0,
+    )
     out = eng.process(v)
     assert out["dy"] == pytest.approx(5.0)
     assert out["dz"] == pytest.approx(30.0)
     assert out["rx"] == pytest.approx(90.0)
 
 
-@pytest.mark.parametrize("gap_top, dz, dx", [
-    (5.0, 5.0, 0.0),      # very close above the top: 'small' up, still within the side zones' height
-    (40.0, 3.0, -50.0),   # close: the chapter's 'very small' hover, moving across
-    (120.0, -25.0, -50.0),  # not close: hold (0) mixed with the descent, the box being 'far': (0 - 50) / 2
-    (500.0, -50.0, -50.0),  # far: plain attraction
-])
+@pytest.mark.parametrize(
+    "gap_top, dz, dx",
+    [
+        (5.0, 5.0, 0.0),  # very close above the top: 'small' up, still within the side zones' height
+        (40.0, 3.0, -50.0),  # close: the chapter's 'very small' hover, moving across
+        (120.0, -25.0, -50.0),  # not close: hold (0) mixed with the descent, the box being 'far': (0 - 50) / 2
+        (500.0, -50.0, -50.0),  # far: plain attraction
+    ],
+)
 def test_four_levels_over_the_top(gap_top, dz, dx):
     # TCP over the footprint, the goal across and below (straight way blocked): the x attraction
     # stays on over the top, the descent only once the box is far
     eng = default_engine()
-    v = dict(ex=-300.0, ey=0.0, ez=-250.0, gap_px=-100.0, gap_nx=-100.0, gap_py=-100.0, gap_ny=-100.0,
-             span_x=-100.0, span_y=-100.0, gap_top=gap_top, gap_box=gap_top, line_gap=-30.0, way_top=-300.0,
-             way_turn=0.0)
+    v = dict(
+        ex=-300.0,
+        ey=0.0,
+        ez=-250.0,
+        gap_px=-100.0,
+        gap_nx=-100.0,
+        gap_py=-100.0,
+        gap_ny=-100.0,
+        span_x=-100.0,
+        span_y=-100.0,
+        gap_top=gap_top,
+        gap_box=gap_top,
+        line_gap=-30.0,
+        way_top=-300.0,
+        way_turn=0.0,
+    )
     out = eng.process(v)
     assert out["dz"] == pytest.approx(dz)
     assert out["dx"] == pytest.approx(dx)
@@ -236,8 +344,10 @@ def test_shipped_rule_base_matches_pyfuzzylite():
     breakpoints = [-60, -50, -25, -20, -10, 0, 10, 15, 25, 30, 35, 60, 90, 150, 200]
     compared = 0
     for _ in range(400):
-        crisp = {n: rng.choice([rng.uniform(-300, 300), rng.uniform(-80, 80), float(rng.choice(breakpoints))])
-                 for n in ours.inputs}
+        crisp = {
+            n: rng.choice([rng.uniform(-300, 300), rng.uniform(-80, 80), float(rng.choice(breakpoints))])
+            for n in ours.inputs
+        }
         for name, value in crisp.items():
             theirs.input_variable(name).value = value
         theirs.process()
@@ -253,6 +363,7 @@ def test_shipped_rule_base_matches_pyfuzzylite():
 
 # --- FLL round trip and the shipped file ----------------------------------------------------
 
+
 def test_default_rule_base_ships_and_fits_the_planner():
     assert DEFAULT_RULE_BASE.is_file()
     eng = load_fll(DEFAULT_RULE_BASE)
@@ -267,16 +378,22 @@ def test_fll_round_trip_preserves_terms_rules_and_outputs():
     again = read_fll(text)
     assert write_fll(again) == text
     for name, var in eng.inputs.items():
-        assert [(t.name, t.kind, t.parameters()) for t in var.terms] == \
-               [(t.name, t.kind, t.parameters()) for t in again.inputs[name].terms]
+        assert [(t.name, t.kind, t.parameters()) for t in var.terms] == [
+            (t.name, t.kind, t.parameters()) for t in again.inputs[name].terms
+        ]
     assert [r.text for b in eng.blocks for r in b.rules] == [r.text for b in again.blocks for r in b.rules]
-    probe = dict(zip(ENGINE_INPUTS, [-80.0, 12.0, -30.0, 20.0, -300.0, -50.0, -60.0, 20.0, -40.0, -100.0,
-                                     20.0, -5.0, 10.0, -30.0]))
+    probe = dict(
+        zip(
+            ENGINE_INPUTS,
+            [-80.0, 12.0, -30.0, 20.0, -300.0, -50.0, -60.0, 20.0, -40.0, -100.0, 20.0, -5.0, 10.0, -30.0],
+        )
+    )
     assert again.process(probe) == pytest.approx(eng.process(probe))
 
 
 def test_save_and_load_custom_rule_base(tmp_path):
     from assys.avoidance import save_fll
+
     eng = _toy_engine()
     path = save_fll(eng, tmp_path / "toy.fll")
     loaded = load_fll(path)
@@ -285,9 +402,14 @@ def test_save_and_load_custom_rule_base(tmp_path):
 
 # --- invalid configurations -----------------------------------------------------------------
 
+
 def test_labels_leaving_a_gap_are_rejected():
-    var = InputVariable("d", -INF, INF, [Trapezoid("near", -INF, -INF, 10, 20), Triangle("mid", 30, 40, 50),
-                                         Trapezoid("far", 45, 60, INF, INF)])
+    var = InputVariable(
+        "d",
+        -INF,
+        INF,
+        [Trapezoid("near", -INF, -INF, 10, 20), Triangle("mid", 30, 40, 50), Trapezoid("far", 45, 60, INF, INF)],
+    )
     with pytest.raises(FuzzyConfigError, match=r"'d'.*no term covers x = 20 "):
         var.validate()
 
@@ -299,19 +421,24 @@ def test_labels_touching_at_zero_are_rejected():
         var.validate()
 
 
-@pytest.mark.parametrize("make", [
-    lambda: Triangle("t", 10, 5, 20),
-    lambda: Trapezoid("t", 0, 20, 10, 30),
-    lambda: Triangle("t", 3, 3, 3),
-    lambda: Constant("c", float("nan")),
-])
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: Triangle("t", 10, 5, 20),
+        lambda: Trapezoid("t", 0, 20, 10, 30),
+        lambda: Triangle("t", 3, 3, 3),
+        lambda: Constant("c", float("nan")),
+    ],
+)
 def test_negative_or_empty_shapes_are_rejected(make):
     with pytest.raises(FuzzyConfigError):
         make()
 
 
 def test_fll_errors_name_the_line():
-    bad = write_fll(_toy_engine()).replace("term: low Trapezoid -inf -inf 0 10", "term: low Trapezoid -inf -inf 10 0", 1)
+    bad = write_fll(_toy_engine()).replace(
+        "term: low Trapezoid -inf -inf 0 10", "term: low Trapezoid -inf -inf 10 0", 1
+    )
     with pytest.raises(FuzzyConfigError, match=r"FLL line \d+: .*non-decreasing"):
         read_fll(bad)
     with pytest.raises(FuzzyConfigError, match="unknown input variable 'c'"):

@@ -78,6 +78,7 @@ def test_increments_hold_the_chapter_command_and_rotations_the_full_turn():
     box = Box.on_floor(900, 0, (200, 200, 500))
     plan = plan_avoidance((1150, 0, 200, *DOWN), (650, 60, 200, *DOWN), [box])
     from assys.transforms import rotation_from_wpr
+
     assert plan.rotations.shape == (plan.steps, 3)
     np.testing.assert_allclose(plan.increments[:, 3:], plan.rotations[:, :2])
     np.testing.assert_allclose(plan.increments[:, :3], np.diff(plan.waypoints[:, :3], axis=0))
@@ -87,8 +88,9 @@ def test_increments_hold_the_chapter_command_and_rotations_the_full_turn():
         angle = np.linalg.norm(v)
         kx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]]) / max(angle, 1e-12)
         turn = np.eye(3) + np.sin(angle) * kx + (1 - np.cos(angle)) * kx @ kx
-        np.testing.assert_allclose(turn @ rotation_from_wpr(*plan.waypoints[k, 3:]),
-                                   rotation_from_wpr(*plan.waypoints[k + 1, 3:]), atol=1e-9)
+        np.testing.assert_allclose(
+            turn @ rotation_from_wpr(*plan.waypoints[k, 3:]), rotation_from_wpr(*plan.waypoints[k + 1, 3:]), atol=1e-9
+        )
 
 
 def test_tool_turns_to_face_the_side_it_avoids():
@@ -98,6 +100,7 @@ def test_tool_turns_to_face_the_side_it_avoids():
     plan = plan_avoidance((1250, 0, 200, *DOWN), (650, 0, 200, *DOWN), [box])
     assert plan.reached, plan.reason
     from assys.transforms import rotation_from_wpr
+
     z_axes = np.array([rotation_from_wpr(*w[3:])[:, 2] for w in plan.waypoints])
     assert z_axes[:, 0].min() < -0.99  # some waypoint has the tool pointing along -x
     np.testing.assert_allclose(z_axes[-1], [0, 0, -1], atol=1e-9)  # and it ends at the goal orientation
@@ -116,8 +119,12 @@ def test_yawed_box_is_avoided_in_its_own_frame():
 
 
 def test_four_yawed_boxes_at_once():
-    boxes = [Box.on_floor(900, 0, (200, 250, 350), yaw_deg=20), Box.on_floor(700, 350, (150, 150, 250), yaw_deg=-30),
-             Box.on_floor(700, -380, (180, 120, 300), yaw_deg=60), Box.on_floor(1150, 350, (120, 200, 200), yaw_deg=5)]
+    boxes = [
+        Box.on_floor(900, 0, (200, 250, 350), yaw_deg=20),
+        Box.on_floor(700, 350, (150, 150, 250), yaw_deg=-30),
+        Box.on_floor(700, -380, (180, 120, 300), yaw_deg=60),
+        Box.on_floor(1150, 350, (120, 200, 200), yaw_deg=5),
+    ]
     tool, cfg = Tool(), AvoidanceConfig()
     plan = plan_avoidance((1200, -60, 150, *DOWN), (580, 40, 150, 180, 0, 45), boxes, tool, cfg)
     assert plan.reached, plan.reason
@@ -174,10 +181,16 @@ def test_chapter_defaults_are_configurable():
     assert np.linalg.norm(np.diff(plan.waypoints[:, :3], axis=0), axis=1).max() <= 25.0 + 1e-9
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(step_mm=-5), "step_mm"), (dict(clearance_mm=-1), "clearance_mm"), (dict(decimation=0), "decimation"),
-    (dict(max_rotation_step_deg=0), "max_rotation_step_deg"), (dict(big_mm=float("nan")), "big_mm"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(step_mm=-5), "step_mm"),
+        (dict(clearance_mm=-1), "clearance_mm"),
+        (dict(decimation=0), "decimation"),
+        (dict(max_rotation_step_deg=0), "max_rotation_step_deg"),
+        (dict(big_mm=float("nan")), "big_mm"),
+    ],
+)
 def test_invalid_config_is_rejected(kwargs, match):
     with pytest.raises(ValueError, match=match):
         AvoidanceConfig(**kwargs)
@@ -197,6 +210,7 @@ def test_malformed_inputs_raise_clear_errors():
 
 def test_custom_rule_base_file_is_used(tmp_path):
     from assys.avoidance import DEFAULT_RULE_BASE
+
     text = DEFAULT_RULE_BASE.read_text()
     # a user edit: the rise action becomes 'small' (5 mm) instead of 'big' (30 mm)
     edited = text.replace("term: big_pos Constant 30", "term: big_pos Constant 5")
@@ -210,11 +224,13 @@ def test_custom_rule_base_file_is_used(tmp_path):
     bad = tmp_path / "bad.fll"
     bad.write_text(text.replace("InputVariable: way_turn", "InputVariable: way_around"))
     from assys.avoidance import FuzzyConfigError
+
     with pytest.raises(FuzzyConfigError):
         plan_avoidance(start, goal, [box], config=AvoidanceConfig(rule_base=bad))
 
 
 # --- the shortest-path reference on hand-computable scenes ----------------------------------
+
 
 def test_reference_around_a_tall_box_by_hand():
     box = Box([0, 0, 500], [200, 200, 1000])
@@ -242,7 +258,7 @@ def test_rounded_clearance_zone_lies_between_the_lower_bound_and_the_square_refe
     r = 45.0
     start, goal = (-300.0, 0.0, 500.0), (300.0, 0.0, 500.0)
     to_edge = math.hypot(200.0, 100.0)  # start to the vertical edge at (-100, 100)
-    tangent = math.sqrt(to_edge ** 2 - r ** 2)
+    tangent = math.sqrt(to_edge**2 - r**2)
     # the tangent point sits acos(r / to_edge) from the edge->start direction; the arc ends on top
     contact = math.atan2(-100.0, -200.0) - math.acos(r / to_edge) + 2 * math.pi
     arc = r * (contact - math.pi / 2)
@@ -257,6 +273,7 @@ def test_rounded_clearance_zone_lies_between_the_lower_bound_and_the_square_refe
 
 def test_missing_rule_base_file_is_a_clear_error(tmp_path):
     from assys.avoidance import FuzzyConfigError
+
     missing = tmp_path / "nope.fll"
     with pytest.raises(FuzzyConfigError, match="cannot read rule base .*nope.fll"):
         plan_avoidance((1200, 0, 300, *DOWN), (600, 0, 300, *DOWN), [], config=AvoidanceConfig(rule_base=missing))

@@ -27,6 +27,7 @@ _TWO_PI = 2.0 * math.pi
 
 # --- reference: the previous Python implementation -----------------------------------------
 
+
 def _taut(points, turn_sign):
     stack = []
     for pt in points:
@@ -128,8 +129,11 @@ def reference_plan_arrays(model, points, quats, k):
         span = k
         while True:
             j = min(i + span, n - 1)
-            if j == i + 1 or _same_straight_motion(points, quats, i, j) or \
-                    model.motion_is_clear(points[i], quats[i], points[j], quats[j])[0]:
+            if (
+                j == i + 1
+                or _same_straight_motion(points, quats, i, j)
+                or model.motion_is_clear(points[i], quats[i], points[j], quats[j])[0]
+            ):
                 break
             span = max(1, min(span, j - i) // 2)
         idx.append(j)
@@ -139,11 +143,18 @@ def reference_plan_arrays(model, points, quats, k):
     poses[:, 3:] = wpr_from_quats(quats)
     rot = [_rotvec_deg(quats[i], quats[i + 1]) for i in range(n - 1)]
     inc = [(b[0] - a[0], b[1] - a[1], b[2] - a[2], r[0], r[1]) for a, b, r in zip(points, points[1:], rot)]
-    return (poses, poses[idx], np.asarray(idx), np.array(inc, dtype=float).reshape(n - 1, 5),
-            np.array(rot, dtype=float).reshape(n - 1, 3), model.min_box_clearance(points, quats))
+    return (
+        poses,
+        poses[idx],
+        np.asarray(idx),
+        np.array(inc, dtype=float).reshape(n - 1, 5),
+        np.array(rot, dtype=float).reshape(n - 1, 3),
+        model.min_box_clearance(points, quats),
+    )
 
 
 # --- tests ----------------------------------------------------------------------------------
+
 
 def test_norm_equals_python_hypot_and_dist_bit_for_bit():
     rng = random.Random(7)
@@ -186,8 +197,9 @@ def test_route_lengths_against_closed_form_geometry():
     top, _, _ = route_lengths((-300.0, 0.0, 0.0), (300.0, 0.0, 0.0), 100.0, 100.0, 100.0)
     assert top == pytest.approx(2 * math.hypot(200.0, 100.0) + 200.0)
     # a ruled-out corner closes that side only; a start above the footprint closes both
-    _, ccw, cw = route_lengths((-300.0, 0.0, 50.0), (300.0, 0.0, 50.0), 100.0, 100.0, 50.0,
-                               (True, False, True, True))  # corner (hx, hy): on one side's way only
+    _, ccw, cw = route_lengths(
+        (-300.0, 0.0, 50.0), (300.0, 0.0, 50.0), 100.0, 100.0, 50.0, (True, False, True, True)
+    )  # corner (hx, hy): on one side's way only
     assert min(ccw, cw) == pytest.approx(side) and max(ccw, cw) >= _FAR
     _, ccw, cw = route_lengths((0.0, 0.0, 300.0), (300.0, 0.0, 50.0), 100.0, 100.0, 50.0)
     assert ccw == cw == _FAR
@@ -231,6 +243,7 @@ def test_plan_arrays_and_view_refuse_bad_input():
 
 def test_rotate_towards_twin_equals_the_pose_module_bit_for_bit():
     from assys.transforms import quat_axis_angle, quat_rotate_towards
+
     rng = random.Random(11)
     for i in range(30_000):
         axis = (rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-1, 1))
@@ -272,8 +285,24 @@ def test_engine_inputs_are_the_documented_box_frame_geometry():
             ways = [top - min(ccw, cw), cw - ccw]
         else:
             ways = [0.0, 0.0]
-        assert inputs == [ug[0] - u[0], ug[1] - u[1], ug[2] - u[2], u[0] - hx, -u[0] - hx, u[1] - hy, -u[1] - hy,
-                          abs(u[0]) - hx, abs(u[1]) - hy, u[2] - hz, gap, line_gap] + ways
+        assert (
+            inputs
+            == [
+                ug[0] - u[0],
+                ug[1] - u[1],
+                ug[2] - u[2],
+                u[0] - hx,
+                -u[0] - hx,
+                u[1] - hy,
+                -u[1] - hy,
+                abs(u[0]) - hx,
+                abs(u[1]) - hy,
+                u[2] - hz,
+                gap,
+                line_gap,
+            ]
+            + ways
+        )
         seen_box += 1
     assert seen_box > 500 and seen_free > 500
 
@@ -285,8 +314,12 @@ def test_per_step_calls_take_tuples_fast_and_other_sequences_the_same_way():
     assert a == model.motion_is_clear([600, 300, 400], np.array(q), np.array([620.0, 310.0, 390.0]), list(q))
     assert a == (True, "")
     view = _core.RouteView(model, 400.0, 10.0, _FAR)
-    assert view.inputs((600.0, 0.0, 100.0), (1000.0, 0.0, 100.0)) == view.inputs([600, 0, 100], np.array([1000.0, 0, 100]))
-    assert _core.quat_rotate_towards(q, (0.0, 0.3, -0.9), 0.2) == _core.quat_rotate_towards([0, 1, 0, 0], [0, 0.3, -0.9], 0.2)
+    assert view.inputs((600.0, 0.0, 100.0), (1000.0, 0.0, 100.0)) == view.inputs(
+        [600, 0, 100], np.array([1000.0, 0, 100])
+    )
+    assert _core.quat_rotate_towards(q, (0.0, 0.3, -0.9), 0.2) == _core.quat_rotate_towards(
+        [0, 1, 0, 0], [0, 0.3, -0.9], 0.2
+    )
     with pytest.raises(TypeError, match="p0 must be 3 numbers"):
         model.motion_is_clear((1.0, 2.0), q, (1.0, 2.0, 3.0), q)
     with pytest.raises(TypeError, match="goal must be 3 numbers"):

@@ -164,17 +164,23 @@ def test_scenario_suite_is_collision_free_and_reaches_the_goal():
     rate = sum(reached.values()) / N_SCENES
     print(f"\navoidance suite: {N_SCENES} scenes, reached {rate:.2%}, failures {dict(reasons)}")
     print(f"worst sampled box clearance {worst:.2f} mm (margin {cfg.clearance_mm} mm)")
-    print(f"accepted steps: {moves['all']}, fuzzy proposal shortened {moves['shortened'] / moves['all']:.2%}, "
-          f"fuzzy translation without its turn {moves['unturned'] / moves['all']:.2%}, "
-          f"non-fuzzy fallback {moves['fallback'] / moves['all']:.2%}")
+    print(
+        f"accepted steps: {moves['all']}, fuzzy proposal shortened {moves['shortened'] / moves['all']:.2%}, "
+        f"fuzzy translation without its turn {moves['unturned'] / moves['all']:.2%}, "
+        f"non-fuzzy fallback {moves['fallback'] / moves['all']:.2%}"
+    )
     print("| boxes | scenes | reached | steps median | path-length ratio median | p95 | ratio scenes |")
     every = [r for n in (1, 2, 3) for r in ratios[n]]
     for n in (1, 2, 3):
         r = np.array(ratios[n])
-        print(f"| {n} | {scenes[n]} | {reached[n] / scenes[n]:.2%} | {np.median(steps_by[n]):.0f} "
-              f"| {np.median(r):.3f} | {np.percentile(r, 95):.3f} | {len(r)} |")
-    print(f"| all | {N_SCENES} | {rate:.2%} | {np.median([s for v in steps_by.values() for s in v]):.0f} "
-          f"| {np.median(every):.3f} | {np.percentile(every, 95):.3f} | {len(every)} |")
+        print(
+            f"| {n} | {scenes[n]} | {reached[n] / scenes[n]:.2%} | {np.median(steps_by[n]):.0f} "
+            f"| {np.median(r):.3f} | {np.percentile(r, 95):.3f} | {len(r)} |"
+        )
+    print(
+        f"| all | {N_SCENES} | {rate:.2%} | {np.median([s for v in steps_by.values() for s in v]):.0f} "
+        f"| {np.median(every):.3f} | {np.percentile(every, 95):.3f} | {len(every)} |"
+    )
     print(f"plan length / lower bound: min {min(above_lower):.3f} over {len(above_lower)} plans")
     assert rate >= 0.99
     assert moves["fallback"] <= 0.02 * moves["all"]

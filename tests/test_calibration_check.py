@@ -5,7 +5,6 @@ virtual AXIS cameras on loopback."""
 import cv2
 import numpy as np
 import pytest
-
 from calibration_scene import CELL_BOARD, ceiling_rig, cell_placements
 
 from assys import Camera, CameraRig
@@ -30,8 +29,10 @@ def _bumped(cam: Camera, degrees: float) -> Camera:
 def scene():
     rig = ceiling_rig()
     moved = {name: (_bumped(rig[name], BUMP_DEG) if name == "cam2" else rig[name]) for name in rig.names}
-    pictures = {name: render_board(cam, CELL_BOARD, FIXED_BOARD_POSE, blur_sigma_px=0.6, noise_sigma=1.5, rng=k).image
-                for k, (name, cam) in enumerate(moved.items())}
+    pictures = {
+        name: render_board(cam, CELL_BOARD, FIXED_BOARD_POSE, blur_sigma_px=0.6, noise_sigma=1.5, rng=k).image
+        for k, (name, cam) in enumerate(moved.items())
+    }
     return rig, moved, pictures
 
 
@@ -105,8 +106,10 @@ def test_live_views_over_http(scene, tmp_path):
     from assys.sim.virtual_cameras import VirtualAxisCamera
 
     rig, moved, pictures = scene
-    servers = [VirtualAxisCamera(lambda t, img=img: img, fps=10, overlay=False, quality=95, name=name).start()
-               for name, img in pictures.items()]
+    servers = [
+        VirtualAxisCamera(lambda t, img=img: img, fps=10, overlay=False, quality=95, name=name).start()
+        for name, img in pictures.items()
+    ]
     try:
         urls = {name: server.url() for name, server in zip(pictures, servers)}
         frames = grab_url_frames(urls, timeout_s=5.0)
@@ -133,7 +136,7 @@ def test_find_xcorner_exact_on_a_synthetic_corner():
     # A blurred X-corner at a known sub-pixel position, rendered by supersampling.
     truth = np.array([40.3, 31.7])
     ss = 8
-    ys, xs = np.mgrid[0:64 * ss, 0:80 * ss]
+    ys, xs = np.mgrid[0 : 64 * ss, 0 : 80 * ss]
     u, v = (xs + 0.5) / ss - 0.5, (ys + 0.5) / ss - 0.5
     high = ((u - truth[0]) * (v - truth[1]) > 0).astype(float)
     img = high.reshape(64, ss, 80, ss).mean(axis=(1, 3)) * 180 + 40
@@ -148,11 +151,11 @@ def test_reference_file_errors(tmp_path):
         "empty": ("threshold_px = 2\n", "no \\[\\[point\\]\\] or \\[\\[board\\]\\]"),
         "no xyz": ('[[point]]\nname = "a"\n', "missing 'xyz'"),
         "short xyz": ('[[point]]\nname = "a"\nxyz = [1, 2]\n', "three finite numbers"),
-        "bad search": ('[[point]]\nxyz = [1, 2, 3]\nsearch_px = 1000\n', "search_px"),
+        "bad search": ("[[point]]\nxyz = [1, 2, 3]\nsearch_px = 1000\n", "search_px"),
         "duplicate": ('[[point]]\nname = "a"\nxyz = [1, 2, 3]\n[[point]]\nname = "a"\nxyz = [1, 2, 4]\n', "duplicate"),
         "board size": ('[[board]]\nsize = "9"\nsquare_mm = 10\npose = [0, 0, 0, 0, 0, 0]\n', "<cols>x<rows>"),
         "board pose": ('[[board]]\nsize = "9x6"\nsquare_mm = 10\n', "exactly one of"),
-        "threshold": ('threshold_px = -1\n[[point]]\nxyz = [1, 2, 3]\n', "threshold_px must be > 0"),
+        "threshold": ("threshold_px = -1\n[[point]]\nxyz = [1, 2, 3]\n", "threshold_px must be > 0"),
     }
     for label, (text, message) in cases.items():
         path = tmp_path / f"{label.replace(' ', '_')}.toml"

@@ -5,12 +5,17 @@ through ``assys calibrate intrinsics`` + ``extrinsics`` with image files and a p
 import cv2
 import numpy as np
 import pytest
-
 from calibration_scene import BENCH_BOARD, CELL_BOARD, ceiling_rig, cell_placements
 
 from assys import Camera, CameraRig, triangulate
-from assys.calibration import (CalibrationError, Checkerboard, Placement, calibrate_extrinsics, detect_board,
-                               load_placements)
+from assys.calibration import (
+    CalibrationError,
+    Checkerboard,
+    Placement,
+    calibrate_extrinsics,
+    detect_board,
+    load_placements,
+)
 from assys.cli import main
 from assys.sim.checkerboard import intrinsics_board_poses, render_board, render_board_views
 
@@ -22,8 +27,10 @@ def _angle_deg(Ra, Rb):
 @pytest.fixture(scope="module")
 def cell():
     rig = ceiling_rig()
-    views = [render_board_views(rig, CELL_BOARD, pose, blur_sigma_px=0.6, noise_sigma=1.5, rng=k)
-             for k, pose in enumerate(cell_placements())]
+    views = [
+        render_board_views(rig, CELL_BOARD, pose, blur_sigma_px=0.6, noise_sigma=1.5, rng=k)
+        for k, pose in enumerate(cell_placements())
+    ]
     for placement in views:
         assert all(v.all_visible for v in placement.values())  # the scene is built so every camera sees every board
     return rig, views
@@ -35,8 +42,10 @@ def _intrinsics_only(rig):
 
 def test_extrinsics_recovered_within_2mm_and_a_tenth_of_a_degree(cell):
     rig, views = cell
-    placements = [Placement(f"p{k}", pose, {n: v.image for n, v in placement.items()})
-                  for k, (pose, placement) in enumerate(zip(cell_placements(), views))]
+    placements = [
+        Placement(f"p{k}", pose, {n: v.image for n, v in placement.items()})
+        for k, (pose, placement) in enumerate(zip(cell_placements(), views))
+    ]
     result = calibrate_extrinsics(_intrinsics_only(rig), CELL_BOARD, placements)
     for name in rig.names:
         est, truth = result.rig[name], rig[name]
@@ -89,7 +98,11 @@ def _touches(pose, rng, noise_mm=0.15):
 
 
 def _toml_rows(rows):
-    return "[" + ", ".join("[" + ", ".join(f"{v:.4f}" if isinstance(v, float) else str(v) for v in r) + "]" for r in rows) + "]"
+    return (
+        "["
+        + ", ".join("[" + ", ".join(f"{v:.4f}" if isinstance(v, float) else str(v) for v in r) + "]" for r in rows)
+        + "]"
+    )
 
 
 def test_whole_workflow_through_the_cli(cell, tmp_path, capsys):
@@ -104,20 +117,55 @@ def test_whole_workflow_through_the_cli(cell, tmp_path, capsys):
             view = render_board(bench_cam, BENCH_BOARD, pose, blur_sigma_px=0.6, noise_sigma=1.5, rng=100 + k)
             cv2.imwrite(str(bench / f"b{k:02d}.png"), view.image)
         lens[name] = tmp_path / f"{name}_lens.yaml"
-        assert main(["calibrate", "intrinsics", "--images", str(bench / "*.png"), "--board", "9x6",
-                     "--square-mm", "30", "-o", str(lens[name]), "-q"]) == 0
+        assert (
+            main(
+                [
+                    "calibrate",
+                    "intrinsics",
+                    "--images",
+                    str(bench / "*.png"),
+                    "--board",
+                    "9x6",
+                    "--square-mm",
+                    "30",
+                    "-o",
+                    str(lens[name]),
+                    "-q",
+                ]
+            )
+            == 0
+        )
     # 2. boards in the cell, poses from touched corners, one picture per camera and placement.
     rng = np.random.default_rng(5)
     lines = []
     for k, (pose, placement) in enumerate(zip(cell_placements(), views)):
-        lines += ["[[placement]]", f'name = "p{k}"', f"touched = {_toml_rows(_touches(pose, rng))}", "[placement.images]"]
+        lines += [
+            "[[placement]]",
+            f'name = "p{k}"',
+            f"touched = {_toml_rows(_touches(pose, rng))}",
+            "[placement.images]",
+        ]
         for name, view in placement.items():
             cv2.imwrite(str(tmp_path / f"p{k}_{name}.png"), view.image)
             lines.append(f'{name} = "p{k}_{name}.png"')
     (tmp_path / "placements.toml").write_text("\n".join(lines) + "\n")
     out = tmp_path / "rig.yaml"
-    code = main(["calibrate", "extrinsics", *[f"--camera={n}={lens[n]}" for n in rig.names], "--placements", str(tmp_path / "placements.toml"), "--board", "9x6",
-                 "--square-mm", "100", "-o", str(out), "-q"])
+    code = main(
+        [
+            "calibrate",
+            "extrinsics",
+            *[f"--camera={n}={lens[n]}" for n in rig.names],
+            "--placements",
+            str(tmp_path / "placements.toml"),
+            "--board",
+            "9x6",
+            "--square-mm",
+            "100",
+            "-o",
+            str(out),
+            "-q",
+        ]
+    )
     printed = capsys.readouterr()
     assert code == 0, printed.err
     assert "consistency" in printed.out and (tmp_path / "rig.report.md").is_file()
@@ -145,14 +193,21 @@ def test_placement_file_errors(tmp_path):
     cv2.imwrite(str(image), np.zeros((10, 10), np.uint8))
     cases = {
         "no placements": ("x = 1\n", r"no \[\[placement\]\]"),
-        "both": ('[[placement]]\npose = [0, 0, 0, 0, 0, 0]\ntouched = [[0, 0, 0, 0, 0]]\n[placement.images]\ncam1 = "a.png"\n',
-                 "exactly one of"),
+        "both": (
+            '[[placement]]\npose = [0, 0, 0, 0, 0, 0]\ntouched = [[0, 0, 0, 0, 0]]\n[placement.images]\ncam1 = "a.png"\n',
+            "exactly one of",
+        ),
         "bad pose": ('[[placement]]\npose = [0, 0, 0]\n[placement.images]\ncam1 = "a.png"\n', "bad 'pose'"),
-        "missing image": ('[[placement]]\npose = [0, 0, 0, 0, 0, 0]\n[placement.images]\ncam1 = "nope.png"\n',
-                          "not found"),
+        "missing image": (
+            '[[placement]]\npose = [0, 0, 0, 0, 0, 0]\n[placement.images]\ncam1 = "nope.png"\n',
+            "not found",
+        ),
         "bad toml": ("[[placement]\n", "not valid TOML"),
-        "bad touch": ('[[placement]]\ntouched = [[0, 0, 0, 0, 0], [8, 0, 800, 0, 0], [0, 5, 0, 530, 0]]\n'
-                      '[placement.images]\ncam1 = "a.png"\n', "do not fit a flat"),
+        "bad touch": (
+            "[[placement]]\ntouched = [[0, 0, 0, 0, 0], [8, 0, 800, 0, 0], [0, 5, 0, 530, 0]]\n"
+            '[placement.images]\ncam1 = "a.png"\n',
+            "do not fit a flat",
+        ),
     }
     for label, (text, message) in cases.items():
         path = tmp_path / f"{label.replace(' ', '_')}.toml"
@@ -165,7 +220,21 @@ def test_cli_malformed_camera_file(tmp_path, capsys):
     bad = tmp_path / "cam1.yaml"
     bad.write_text("this is not FileStorage YAML\n")
     (tmp_path / "placements.toml").write_text("")
-    code = main(["calibrate", "extrinsics", f"--camera=cam1={bad}", "--placements", str(tmp_path / "placements.toml"),
-                 "--board", "9x6", "--square-mm", "100", "-o", str(tmp_path / "rig.yaml"), "-q"])
+    code = main(
+        [
+            "calibrate",
+            "extrinsics",
+            f"--camera=cam1={bad}",
+            "--placements",
+            str(tmp_path / "placements.toml"),
+            "--board",
+            "9x6",
+            "--square-mm",
+            "100",
+            "-o",
+            str(tmp_path / "rig.yaml"),
+            "-q",
+        ]
+    )
     assert code == 1 and "cannot be read as an OpenCV YAML file" in capsys.readouterr().err
     assert not (tmp_path / "rig.yaml").exists()

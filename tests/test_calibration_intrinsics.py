@@ -43,7 +43,9 @@ def test_opencv_sample_matches_published_figures():
 def simulated_views():
     camera = Camera(K_TRUE, DIST_TRUE, image_size=(640, 480))
     poses = intrinsics_board_poses(camera, BOARD, 12, rng=11)
-    return camera, [render_board(camera, BOARD, p, blur_sigma_px=0.6, noise_sigma=1.5, rng=k) for k, p in enumerate(poses)]
+    return camera, [
+        render_board(camera, BOARD, p, blur_sigma_px=0.6, noise_sigma=1.5, rng=k) for k, p in enumerate(poses)
+    ]
 
 
 def test_simulated_intrinsics_recovered_within_half_a_percent(simulated_views):
@@ -51,7 +53,7 @@ def test_simulated_intrinsics_recovered_within_half_a_percent(simulated_views):
     detections = [(f"view{k}", detect_board(v.image, BOARD)) for k, v in enumerate(views)]
     result = calibrate_intrinsics(detections, BOARD)
     K = result.camera.K
-    for (r, c) in ((0, 0), (1, 1), (0, 2), (1, 2)):
+    for r, c in ((0, 0), (1, 1), (0, 2), (1, 2)):
         assert abs(K[r, c] - K_TRUE[r, c]) < 0.005 * K_TRUE[r, c], (r, c, K[r, c])
     # Distortion judged by what it does: pixel displacement over the image vs the true model.
     grid = np.stack(np.meshgrid(np.linspace(20, 620, 13), np.linspace(20, 460, 9)), -1).reshape(-1, 2)
@@ -97,8 +99,22 @@ def _outputs(folder: Path):
 
 def test_cli_writes_camera_and_report(image_dir, tmp_path, capsys):
     out = tmp_path / "cam1.yaml"
-    code = main(["calibrate", "intrinsics", "--images", str(image_dir / "*.png"), "--board", "9x6",
-                 "--square-mm", "30", "-o", str(out), "--name", "cam1"])
+    code = main(
+        [
+            "calibrate",
+            "intrinsics",
+            "--images",
+            str(image_dir / "*.png"),
+            "--board",
+            "9x6",
+            "--square-mm",
+            "30",
+            "-o",
+            str(out),
+            "--name",
+            "cam1",
+        ]
+    )
     assert code == 0
     assert _outputs(tmp_path) == ["cam1.report.json", "cam1.report.md", "cam1.residuals.png", "cam1.yaml"]
     cam = Camera.load(out)
@@ -116,7 +132,9 @@ def _run_failing(args, tmp_path, capsys, message):
     err = capsys.readouterr().err
     assert code != 0
     assert message in err, err
-    assert [p.name for p in tmp_path.iterdir()] == [p.name for p in tmp_path.iterdir() if not p.name.startswith(("cam", ".cam"))]
+    assert [p.name for p in tmp_path.iterdir()] == [
+        p.name for p in tmp_path.iterdir() if not p.name.startswith(("cam", ".cam"))
+    ]
 
 
 def test_cli_unreadable_image(image_dir, tmp_path, capsys):
@@ -134,8 +152,9 @@ def test_cli_no_board_found(tmp_path, capsys):
 def test_cli_mixed_image_sizes(image_dir, tmp_path, capsys):
     small = cv2.resize(cv2.imread(str(image_dir / "view00.png")), (320, 240))
     cv2.imwrite(str(tmp_path / "small.png"), small)
-    _run_failing(["--images", str(image_dir / "*.png"), str(tmp_path / "small.png")], tmp_path, capsys,
-                 "different sizes")
+    _run_failing(
+        ["--images", str(image_dir / "*.png"), str(tmp_path / "small.png")], tmp_path, capsys, "different sizes"
+    )
 
 
 def test_cli_pattern_matching_nothing(tmp_path, capsys):
@@ -143,8 +162,20 @@ def test_cli_pattern_matching_nothing(tmp_path, capsys):
 
 
 def test_cli_bad_board_text(image_dir, tmp_path, capsys):
-    code = main(["calibrate", "intrinsics", "--images", str(image_dir / "*.png"), "--board", "9by6",
-                 "--square-mm", "30", "-o", str(tmp_path / "cam.yaml")])
+    code = main(
+        [
+            "calibrate",
+            "intrinsics",
+            "--images",
+            str(image_dir / "*.png"),
+            "--board",
+            "9by6",
+            "--square-mm",
+            "30",
+            "-o",
+            str(tmp_path / "cam.yaml"),
+        ]
+    )
     assert code == 1 and "'<cols>x<rows>'" in capsys.readouterr().err
     assert not list(tmp_path.iterdir())
 
@@ -156,7 +187,20 @@ def test_cli_failure_while_writing_leaves_nothing(image_dir, tmp_path, capsys, m
         raise OSError("disk full (simulated)")
 
     monkeypatch.setattr(report, "residual_picture", broken)
-    code = main(["calibrate", "intrinsics", "--images", str(image_dir / "*.png"), "--board", "9x6",
-                 "--square-mm", "30", "-o", str(tmp_path / "cam1.yaml"), "-q"])
+    code = main(
+        [
+            "calibrate",
+            "intrinsics",
+            "--images",
+            str(image_dir / "*.png"),
+            "--board",
+            "9x6",
+            "--square-mm",
+            "30",
+            "-o",
+            str(tmp_path / "cam1.yaml"),
+            "-q",
+        ]
+    )
     assert code == 1 and "disk full" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []  # neither the camera file nor the reports, nor temporaries

@@ -7,37 +7,68 @@ import time
 import pytest
 
 from assys.cameras import MjpegCamera, SnapshotCamera
-from assys.cameras.auth import (AuthError, HttpAuthenticator, authorization_for, digest_response,
-                                parse_auth_params, parse_challenges)
+from assys.cameras.auth import (
+    AuthError,
+    HttpAuthenticator,
+    authorization_for,
+    digest_response,
+    parse_auth_params,
+    parse_challenges,
+)
 from assys.sim.synthetic_frames import MovingSquare
 from assys.sim.virtual_cameras import VirtualAxisCamera
 
 
 def test_rfc2617_digest_example():
     # RFC 2617 section 3.5.
-    assert digest_response(username="Mufasa", password="Circle Of Life", realm="testrealm@host.com",
-                           method="GET", uri="/dir/index.html",
-                           nonce="dcd98b7102dd2f0e8b11d0f600bfb0c093", nc="00000001",
-                           cnonce="0a4f113b", qop="auth") == "6629fae49393a05397450978507c4ef1"
+    assert (
+        digest_response(
+            username="Mufasa",
+            password="Circle Of Life",
+            realm="testrealm@host.com",
+            method="GET",
+            uri="/dir/index.html",
+            nonce="dcd98b7102dd2f0e8b11d0f600bfb0c093",
+            nc="00000001",
+            cnonce="0a4f113b",
+            qop="auth",
+        )
+        == "6629fae49393a05397450978507c4ef1"
+    )
 
 
-@pytest.mark.parametrize("algorithm, expected", [
-    ("MD5", "8ca523f5e9506fed4657c9700eebdbec"),
-    ("SHA-256", "753927fa0e85d155564e2e272a28d1802ca10daf4496794697cf8db5856cb6c1"),
-])
+@pytest.mark.parametrize(
+    "algorithm, expected",
+    [
+        ("MD5", "8ca523f5e9506fed4657c9700eebdbec"),
+        ("SHA-256", "753927fa0e85d155564e2e272a28d1802ca10daf4496794697cf8db5856cb6c1"),
+    ],
+)
 def test_rfc7616_digest_examples(algorithm, expected):
     # RFC 7616 section 3.9.1.
-    assert digest_response(username="Mufasa", password="Circle of Life",
-                           realm="http-auth@example.org", method="GET", uri="/dir/index.html",
-                           nonce="7ypf/xlj9XXwfDPEoM4URrv/xwf94BcCAzFZH4GiTo0v", nc="00000001",
-                           cnonce="f2/wE4q74E6zIJEtWaHKaf5wv/H5QzzpXusqGemxURZJ", qop="auth",
-                           algorithm=algorithm) == expected
+    assert (
+        digest_response(
+            username="Mufasa",
+            password="Circle of Life",
+            realm="http-auth@example.org",
+            method="GET",
+            uri="/dir/index.html",
+            nonce="7ypf/xlj9XXwfDPEoM4URrv/xwf94BcCAzFZH4GiTo0v",
+            nc="00000001",
+            cnonce="f2/wE4q74E6zIJEtWaHKaf5wv/H5QzzpXusqGemxURZJ",
+            qop="auth",
+            algorithm=algorithm,
+        )
+        == expected
+    )
 
 
 def test_rfc7617_basic_example():
     challenges = parse_challenges(['Basic realm="WallyWorld"'])
-    assert authorization_for(challenges, username="Aladdin", password="open sesame", method="GET",
-                             uri="/") == "Basic QWxhZGRpbjpvcGVuIHNlc2FtZQ=="
+    assert (
+        authorization_for(challenges, username="Aladdin", password="open sesame", method="GET", uri="/")
+        == "Basic QWxhZGRpbjpvcGVuIHNlc2FtZQ=="
+    )
 
 
 def test_challenge_parsing_and_digest_preferred():
@@ -48,12 +79,19 @@ def test_challenge_parsing_and_digest_preferred():
     header = authorization_for(challenges, username="root", password="pw", method="GET", uri="/x?y=1")
     params = parse_auth_params(header.partition(" ")[2])
     assert header.startswith("Digest ") and params["uri"] == "/x?y=1" and params["qop"] == "auth"
-    expected = digest_response(username="root", password="pw", realm="AXIS_ACCC", method="GET",
-                               uri="/x?y=1", nonce='a,b"c', nc=params["nc"], cnonce=params["cnonce"])
+    expected = digest_response(
+        username="root",
+        password="pw",
+        realm="AXIS_ACCC",
+        method="GET",
+        uri="/x?y=1",
+        nonce='a,b"c',
+        nc=params["nc"],
+        cnonce=params["cnonce"],
+    )
     assert params["response"] == expected
     with pytest.raises(AuthError, match="no supported"):
-        authorization_for(parse_challenges(['Bearer realm="x"']), username="a", password="b",
-                          method="GET", uri="/")
+        authorization_for(parse_challenges(['Bearer realm="x"']), username="a", password="b", method="GET", uri="/")
 
 
 def _answer(authenticator, password, uri="/a", method="GET", request_uri=None):
@@ -74,8 +112,10 @@ def test_server_accepts_only_the_right_password(scheme):
 def test_digest_server_refuses_replays_on_other_uris_forged_and_stale_nonces():
     auth = HttpAuthenticator("digest", "root", "secret")
     assert _answer(auth, "secret", uri="/a", request_uri="/b") == (False, False)
-    forged = ('Digest username="root", realm="AXIS_ASSYS", nonce="Zm9vOmJhcg==", uri="/a", '
-              'response="00000000000000000000000000000000"')
+    forged = (
+        'Digest username="root", realm="AXIS_ASSYS", nonce="Zm9vOmJhcg==", uri="/a", '
+        'response="00000000000000000000000000000000"'
+    )
     assert auth.check("GET", forged, uri="/a") == (False, False)
     short_lived = HttpAuthenticator("digest", "root", "secret", nonce_lifetime_s=0.05)
     challenges = parse_challenges([short_lived.challenge()])

@@ -16,9 +16,26 @@ from assys.sim.virtual_cameras import VirtualAxisCamera
 
 def test_virtual_cameras_process_serves_three_streams_with_digest():
     process = subprocess.Popen(
-        [sys.executable, "-m", "assys.cli", "virtual-cameras", "--port", "0", "--source",
-         "synthetic", "--auth", "digest", "--password", "pw", "--duration", "20"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        [
+            sys.executable,
+            "-m",
+            "assys.cli",
+            "virtual-cameras",
+            "--port",
+            "0",
+            "--source",
+            "synthetic",
+            "--auth",
+            "digest",
+            "--password",
+            "pw",
+            "--duration",
+            "20",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         header = process.stdout.readline()
         assert "serving 3 virtual AXIS cameras" in header, process.stderr.read()
@@ -76,22 +93,23 @@ def test_bad_arguments_give_an_error_not_a_traceback(capsys):
 
 
 def test_sim_sources_render_the_simulated_cell_with_the_obstacle_dragged_in():
-    from assys.sim.cli import sim_sources
     from assys.sim import SimulatedCell, default_scene
+    from assys.sim.cli import sim_sources
 
     cycle = 20.0
     sources = sim_sources(3, cycle_s=cycle)
     camera = SimulatedCell().rig.cameras[0]
     x, y = camera.project(default_scene().obstacle.center_mm[None, :])[0]
-    empty = sources[0](0.05 * cycle)      # before the obstacle enters
-    placed = sources[0](0.5 * cycle)      # standing at the default position
-    removed = sources[0](0.9 * cycle)     # taken away again
+    empty = sources[0](0.05 * cycle)  # before the obstacle enters
+    placed = sources[0](0.5 * cycle)  # standing at the default position
+    removed = sources[0](0.9 * cycle)  # taken away again
     assert placed.shape == (480, 640, 3) and placed.dtype.name == "uint8"
     window = (slice(int(y) - 10, int(y) + 10), slice(int(x) - 10, int(x) + 10))
 
     def diff(a, b):
         return abs(a[window].astype(float) - b[window].astype(float)).mean()
-    assert diff(placed, empty) > 30       # the block covers the floor there
-    assert diff(removed, empty) < 10      # only sensor noise
+
+    assert diff(placed, empty) > 30  # the block covers the floor there
+    assert diff(removed, empty) < 10  # only sensor noise
     with pytest.raises(ValueError, match="has 3 cameras"):
         sim_sources(4)

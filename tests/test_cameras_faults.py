@@ -11,11 +11,11 @@ import threading
 import time
 
 import pytest
+from conftest import wait_for as conftest_wait_for
 
 from assys.cameras import SyncedRig
 from assys.sim.synthetic_frames import MovingSquare
 from assys.sim.virtual_cameras import VirtualAxisCamera
-from conftest import wait_for as conftest_wait_for
 
 MAX_AGE_S = 0.2
 TOLERANCE_S = 0.025
@@ -49,11 +49,15 @@ class Watchdog(threading.Thread):
 
 @pytest.fixture
 def cell():
-    servers = [VirtualAxisCamera(MovingSquare(phase=i / 3), fps=20, name=f"v{i + 1}").start()
-               for i in range(3)]
-    rig = SyncedRig.from_urls([s.url() for s in servers], sync_tolerance_s=TOLERANCE_S,
-                              max_age_s=MAX_AGE_S, timeout_s=1.0, backoff_initial_s=0.05,
-                              backoff_max_s=0.2).start()
+    servers = [VirtualAxisCamera(MovingSquare(phase=i / 3), fps=20, name=f"v{i + 1}").start() for i in range(3)]
+    rig = SyncedRig.from_urls(
+        [s.url() for s in servers],
+        sync_tolerance_s=TOLERANCE_S,
+        max_age_s=MAX_AGE_S,
+        timeout_s=1.0,
+        backoff_initial_s=0.05,
+        backoff_max_s=0.2,
+    ).start()
     watchdog = Watchdog(rig)
     try:
         assert wait_until(lambda: rig.latest().ok), rig.latest().reason
@@ -72,9 +76,11 @@ def cell():
 
 def refusal(rig, *needles):
     """Wait for a refusal whose reason holds every needle; return it."""
+
     def check():
         result = rig.latest()  # a refusal is falsy: wrap it
         return [result] if (not result.ok and all(n in result.reason for n in needles)) else None
+
     found = wait_until(check)
     return found[0] if found else None
 
@@ -93,8 +99,7 @@ def test_freeze(cell):
     assert result.stale_cameras == ("cam2",)
     health = rig.health()[1]
     assert health.content_age_s > MAX_AGE_S and health.repeated_frames > 0
-    assert health.frozen_for_s == pytest.approx(health.content_age_s - health.last_frame_age_s,
-                                                abs=1e-3)
+    assert health.frozen_for_s == pytest.approx(health.content_age_s - health.last_frame_age_s, abs=1e-3)
     assert health.last_frame_age_s < MAX_AGE_S  # still delivering: only the content is old
     assert "cam2" not in rig.health()[0].summary() and "frozen" in health.summary()
     assert servers[1].active_faults() == {"freeze": "until cleared"}
@@ -149,8 +154,9 @@ def test_skew(cell):
     result = refusal(rig, "unsynchronised clocks", "cam2's clock is off by")
     assert result is not None, rig.latest().reason
     offsets = [h.server_clock_offset_s for h in rig.health()]
-    assert wait_until(lambda: abs((rig.health()[0].server_clock_offset_s
-                                   - rig.health()[1].server_clock_offset_s) - 0.2) < 0.02)
+    assert wait_until(
+        lambda: abs((rig.health()[0].server_clock_offset_s - rig.health()[1].server_clock_offset_s) - 0.2) < 0.02
+    )
     assert all(o is not None for o in offsets)
     assert recovers(servers, rig)
 
@@ -176,10 +182,10 @@ def test_fault_endpoint_and_bad_fault_requests(cell):
 def test_free_running_cameras_are_refused_until_the_tolerance_covers_their_phases():
     # Capture grids offset by 0, 1/3 and 2/3 of a 50 ms period: the closest pictures of the three
     # cameras are always 33.3 ms apart (the chapter's unsynchronised AXIS cameras).
-    servers = [VirtualAxisCamera(MovingSquare(), fps=20, phase=i / 3, name=f"f{i}").start()
-               for i in range(3)]
-    strict = SyncedRig.from_urls([s.url() for s in servers], sync_tolerance_s=0.025,
-                                 max_age_s=0.2, timeout_s=1.0).start()
+    servers = [VirtualAxisCamera(MovingSquare(), fps=20, phase=i / 3, name=f"f{i}").start() for i in range(3)]
+    strict = SyncedRig.from_urls(
+        [s.url() for s in servers], sync_tolerance_s=0.025, max_age_s=0.2, timeout_s=1.0
+    ).start()
     try:
         assert wait_until(lambda: all(c.latest() is not None for c in strict.cameras))
         time.sleep(0.3)

@@ -16,8 +16,18 @@ def bodies(n=4, seed=1):
     return out
 
 
-def make_stream(parts, *, line_prefix="--", eol="\r\n", content_length=True, extra_headers=True,
-                preamble="", between="", close=False, token="myboundary"):
+def make_stream(
+    parts,
+    *,
+    line_prefix="--",
+    eol="\r\n",
+    content_length=True,
+    extra_headers=True,
+    preamble="",
+    between="",
+    close=False,
+    token="myboundary",
+):
     chunks = [preamble.encode()]
     for i, body in enumerate(parts):
         head = f"{line_prefix}{token}{eol}Content-Type: image/jpeg{eol}"
@@ -35,7 +45,7 @@ def feed_in_chunks(parser, data, sizes):
     parts, pos, k = [], 0, 0
     while pos < len(data):
         step = sizes[k % len(sizes)]
-        parts += parser.feed(data[pos:pos + step])
+        parts += parser.feed(data[pos : pos + step])
         pos += step
         k += 1
     return parts
@@ -47,11 +57,13 @@ VARIANTS = {
     "lf_only_no_length": dict(declared="myboundary", stream=dict(eol="\n", content_length=False)),
     "lf_only_length": dict(declared="myboundary", stream=dict(eol="\n")),
     "declared_with_dashes": dict(declared="--myboundary", stream=dict(content_length=False)),
-    "declared_with_dashes_lines_with_four": dict(declared="--myboundary",
-                                                stream=dict(line_prefix="----", content_length=False)),
+    "declared_with_dashes_lines_with_four": dict(
+        declared="--myboundary", stream=dict(line_prefix="----", content_length=False)
+    ),
     "undeclared": dict(declared=None, stream=dict(content_length=False)),
-    "preamble_and_blank_lines": dict(declared="myboundary",
-                                     stream=dict(preamble="some preamble\r\n\r\n", between="\r\n\r\n")),
+    "preamble_and_blank_lines": dict(
+        declared="myboundary", stream=dict(preamble="some preamble\r\n\r\n", between="\r\n\r\n")
+    ),
     "close_delimiter": dict(declared="myboundary", stream=dict(close=True, content_length=False)),
     "no_extra_headers": dict(declared="myboundary", stream=dict(extra_headers=False)),
 }
@@ -83,7 +95,7 @@ def test_every_single_split_point_of_a_stream():
 
 def test_part_headers_are_parsed_case_insensitively():
     data = b"--b\r\nCONTENT-TYPE: Image/JPEG; q=1\r\nx-timestamp: 12.25\r\nContent-Length: 3\r\n\r\nabc\r\n"
-    part, = MultipartStreamParser("b").feed(data)
+    (part,) = MultipartStreamParser("b").feed(data)
     assert part.body == b"abc"
     assert part.headers["x-timestamp"] == "12.25"
     assert part.content_type == "image/jpeg"
@@ -91,8 +103,7 @@ def test_part_headers_are_parsed_case_insensitively():
 
 def test_short_content_length_resynchronises_on_the_next_delimiter():
     good = b"0123456789"
-    data = (b"--b\r\nContent-Length: 4\r\n\r\n" + good + b"\r\n"
-            + b"--b\r\nContent-Length: 10\r\n\r\n" + good + b"\r\n")
+    data = b"--b\r\nContent-Length: 4\r\n\r\n" + good + b"\r\n" + b"--b\r\nContent-Length: 10\r\n\r\n" + good + b"\r\n"
     parser = MultipartStreamParser("b")
     parts = parser.feed(data)
     assert [p.body for p in parts] == [b"0123", good]
@@ -124,12 +135,15 @@ def test_empty_boundary_is_an_error():
         MultipartStreamParser("--")
 
 
-@pytest.mark.parametrize("header, expected", [
-    ("multipart/x-mixed-replace; boundary=myboundary", "myboundary"),
-    ("multipart/x-mixed-replace;boundary=--myboundary", "--myboundary"),
-    ('multipart/x-mixed-replace; charset=x; BOUNDARY="a b"', "a b"),
-    ("multipart/x-mixed-replace", None),
-    ("image/jpeg", None),
-])
+@pytest.mark.parametrize(
+    "header, expected",
+    [
+        ("multipart/x-mixed-replace; boundary=myboundary", "myboundary"),
+        ("multipart/x-mixed-replace;boundary=--myboundary", "--myboundary"),
+        ('multipart/x-mixed-replace; charset=x; BOUNDARY="a b"', "a b"),
+        ("multipart/x-mixed-replace", None),
+        ("image/jpeg", None),
+    ],
+)
 def test_boundary_from_content_type(header, expected):
     assert boundary_from_content_type(header) == expected

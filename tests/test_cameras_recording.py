@@ -16,8 +16,7 @@ from assys.sim.virtual_cameras import VirtualAxisCamera, serve_recording
 
 @pytest.fixture
 def recorded(tmp_path):
-    servers = [VirtualAxisCamera(MovingSquare(phase=i / 3), fps=20, name=f"v{i}").start()
-               for i in range(3)]
+    servers = [VirtualAxisCamera(MovingSquare(phase=i / 3), fps=20, name=f"v{i}").start() for i in range(3)]
     rig = SyncedRig.from_urls([s.url() for s in servers], timeout_s=1.0).start()
     try:
         assert rig.wait(3.0).ok
@@ -39,7 +38,7 @@ def test_recording_writes_every_set_as_received(recorded):
     for row in rows:
         by_set.setdefault(int(row["set"]), []).append(row)
         assert (folder / row["file"]).read_bytes()[:2] == b"\xff\xd8"
-    for number, members in by_set.items():
+    for _number, members in by_set.items():
         assert [r["camera"] for r in members] == ["cam1", "cam2", "cam3"]
         assert len({r["server_seq"] for r in members}) == 1  # one capture instant per set
     numbers = [int(by_set[k][0]["server_seq"]) for k in sorted(by_set)]
@@ -58,8 +57,9 @@ def test_replay_serves_the_recorded_jpegs_in_sync(recorded):
         for camera in recording.cameras:
             which[recording.jpeg(number, camera)] = (number, camera)
     servers = serve_recording(folder, overlay=False)
-    rig = SyncedRig([MjpegCamera(s.url(), name=n, timeout_s=1.0)
-                     for s, n in zip(servers, recording.cameras)], 0.025, 0.2).start()
+    rig = SyncedRig(
+        [MjpegCamera(s.url(), name=n, timeout_s=1.0) for s, n in zip(servers, recording.cameras)], 0.025, 0.2
+    ).start()
     try:
         previous, seen = None, []
         for _ in range(8):
@@ -84,8 +84,9 @@ def test_bad_recording_folders_are_named(tmp_path, recorded):
         RigRecorder(None, recorded.folder)
     broken = tmp_path / "broken"
     broken.mkdir()
-    (broken / "index.csv").write_text("set,camera,file,timestamp,server_timestamp,server_seq,seq\n"
-                                      "0,cam1,cam1/000000.jpg,1.0,,,0\n")
+    (broken / "index.csv").write_text(
+        "set,camera,file,timestamp,server_timestamp,server_seq,seq\n0,cam1,cam1/000000.jpg,1.0,,,0\n"
+    )
     with pytest.raises(RecordingError, match="missing"):
         Recording(broken)
     (broken / "index.csv").write_text("a,b\n1,2\n")
@@ -109,8 +110,7 @@ def test_replay_keeps_the_recorded_timing_and_its_gaps(tmp_path):
     for number, t in enumerate(times):
         for camera in ("cam1", "cam2"):
             image = np.full((48, 64, 3), 40, np.uint8)
-            cv2.putText(image, f"{number}{camera[-1]}", (2, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.6,
-                        (255, 255, 255), 1)
+            cv2.putText(image, f"{number}{camera[-1]}", (2, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1)
             jpeg = cv2.imencode(".jpg", image)[1].tobytes()
             (folder / camera).mkdir(parents=True, exist_ok=True)
             (folder / camera / f"{number:06d}.jpg").write_bytes(jpeg)

@@ -38,13 +38,35 @@ class FakeCamera:
         pass
 
     def health(self):
-        return CameraHealth(self.name, "http://fake", "streaming", 20.0, len(self.frames), None,
-                            None, 0.0, 0, 0, 0, None, "", 0, 0, None)
+        return CameraHealth(
+            self.name,
+            "http://fake",
+            "streaming",
+            20.0,
+            len(self.frames),
+            None,
+            None,
+            0.0,
+            0,
+            0,
+            0,
+            None,
+            "",
+            0,
+            0,
+            None,
+        )
 
 
 def frame(t, seq, server=None, since=None, name=""):
-    return Frame(image=IMAGE, timestamp=t, seq=seq, server_timestamp=server,
-                 content_since=t if since is None else since, camera=name)
+    return Frame(
+        image=IMAGE,
+        timestamp=t,
+        seq=seq,
+        server_timestamp=server,
+        content_since=t if since is None else since,
+        camera=name,
+    )
 
 
 def rig_of(histories, tolerance=0.025, max_age=0.2, **kw):
@@ -54,11 +76,13 @@ def rig_of(histories, tolerance=0.025, max_age=0.2, **kw):
 
 def test_freshest_set_within_tolerance_is_chosen():
     # 20 fps, arrival jitter a few ms; cam3's picture of tick 10.10 has not arrived yet.
-    rig, _ = rig_of([
-        [frame(10.002, 0), frame(10.052, 1), frame(10.101, 2)],
-        [frame(10.004, 0), frame(10.055, 1), frame(10.103, 2)],
-        [frame(10.001, 0), frame(10.058, 1)],
-    ])
+    rig, _ = rig_of(
+        [
+            [frame(10.002, 0), frame(10.052, 1), frame(10.101, 2)],
+            [frame(10.004, 0), frame(10.055, 1), frame(10.103, 2)],
+            [frame(10.001, 0), frame(10.058, 1)],
+        ]
+    )
     result = rig.latest(now=10.110)
     assert result.ok and bool(result)
     assert result.seqs == (1, 1, 1)  # the set of tick 10.05, not a mix of 10.10 and 10.05
@@ -83,11 +107,13 @@ def test_camera_without_pictures():
 
 def test_frozen_picture_is_stale_even_when_delivered_just_now():
     # cam2 re-sent the same JPEG at 10.05 and 10.10; its content arrived first at 9.70.
-    rig, _ = rig_of([
-        [frame(10.05, 0), frame(10.10, 1)],
-        [frame(10.05, 7, since=9.70), frame(10.10, 8, since=9.70)],
-        [frame(10.05, 0), frame(10.10, 1)],
-    ])
+    rig, _ = rig_of(
+        [
+            [frame(10.05, 0), frame(10.10, 1)],
+            [frame(10.05, 7, since=9.70), frame(10.10, 8, since=9.70)],
+            [frame(10.05, 0), frame(10.10, 1)],
+        ]
+    )
     result = rig.latest(now=10.11)
     assert not result.ok and result.stale_cameras == ("cam2",)
     assert "repeats one picture" in result.reason and "410 ms old" in result.reason
@@ -95,9 +121,7 @@ def test_frozen_picture_is_stale_even_when_delivered_just_now():
 
 
 def test_pictures_too_far_apart_are_refused_naming_the_lagging_camera():
-    rig, _ = rig_of([[frame(10.00, 0), frame(10.10, 1)],
-                     [frame(10.05, 0), frame(10.15, 1)],
-                     [frame(10.12, 0)]])
+    rig, _ = rig_of([[frame(10.00, 0), frame(10.10, 1)], [frame(10.05, 0), frame(10.15, 1)], [frame(10.12, 0)]])
     result = rig.latest(now=10.16)
     assert not result.ok and result.stale_cameras == ()
     assert "unsynchronised" in result.reason and "cam1 lags" in result.reason
@@ -105,26 +129,31 @@ def test_pictures_too_far_apart_are_refused_naming_the_lagging_camera():
 
 
 def test_skewed_server_clock_is_refused_and_the_camera_named():
-    rig, _ = rig_of([[frame(10.003, 0, server=10.000)],
-                     [frame(10.004, 0, server=10.000)],
-                     [frame(10.005, 0, server=10.300)]])
+    rig, _ = rig_of(
+        [[frame(10.003, 0, server=10.000)], [frame(10.004, 0, server=10.000)], [frame(10.005, 0, server=10.300)]]
+    )
     result = rig.latest(now=10.01)
     assert not result.ok
     assert "unsynchronised clocks" in result.reason
     # arrival - stamp: 3, 4, -295 ms; median 3 ms; cam3 is off by 3 - (-295) = 298 ms.
     assert "cam3's clock is off by 298 ms" in result.reason
     assert result.spread_s == pytest.approx(0.002)
-    unchecked, _ = rig_of([[frame(10.003, 0, server=10.000)],
-                           [frame(10.004, 0, server=10.000)],
-                           [frame(10.005, 0, server=10.300)]], check_server_clocks=False)
+    unchecked, _ = rig_of(
+        [[frame(10.003, 0, server=10.000)], [frame(10.004, 0, server=10.000)], [frame(10.005, 0, server=10.300)]],
+        check_server_clocks=False,
+    )
     assert unchecked.latest(now=10.01).ok
 
 
 def test_server_stamps_pick_the_right_pairing_under_jitter():
     # cam2's picture of tick 10.05 arrived late (10.071); its 10.00 picture is within the arrival
     # tolerance of cam1's 10.05 one, but the server stamps show they are different instants.
-    rig, _ = rig_of([[frame(10.002, 0, server=10.00), frame(10.052, 1, server=10.05)],
-                     [frame(10.030, 0, server=10.00), frame(10.071, 1, server=10.05)]])
+    rig, _ = rig_of(
+        [
+            [frame(10.002, 0, server=10.00), frame(10.052, 1, server=10.05)],
+            [frame(10.030, 0, server=10.00), frame(10.071, 1, server=10.05)],
+        ]
+    )
     result = rig.latest(now=10.08)
     assert result.ok and result.seqs == (1, 1)
 

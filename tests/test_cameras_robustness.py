@@ -10,12 +10,12 @@ import time
 
 import numpy as np
 import pytest
+from conftest import wait_for as conftest_wait_for
 
 from assys.cameras import MjpegCamera
 from assys.cameras.auth import HttpAuthenticator, authorization_for, parse_challenges
 from assys.sim.synthetic_frames import MovingSquare
 from assys.sim.virtual_cameras import VirtualAxisCamera
-from conftest import wait_for as conftest_wait_for
 
 
 def wait_until(predicate, timeout_s=4.0, poll_s=0.01):
@@ -61,8 +61,7 @@ def test_a_failing_frame_source_is_counted_logged_and_serving_goes_on(failure, c
 
 def test_a_dead_capture_thread_ends_the_streams_and_answers_503(caplog):
     with VirtualAxisCamera(MovingSquare(), fps=20, name="dying") as server:
-        with MjpegCamera(server.url(), timeout_s=2.0, backoff_initial_s=0.05,
-                         backoff_max_s=0.1) as camera:
+        with MjpegCamera(server.url(), timeout_s=2.0, backoff_initial_s=0.05, backoff_max_s=0.1) as camera:
             assert camera.wait_for_frame(timeout_s=3.0) is not None
 
             def broken_clock(t):
@@ -93,20 +92,21 @@ def test_non_ascii_credentials_are_compared_not_crashed_on():
     assert digest.check("GET", good, uri="/x") == (True, False)
     forged_response = good.replace('response="', 'response="é')
     assert digest.check("GET", forged_response, uri="/x") == (False, False)
-    forged_nonce = 'Digest username="root", nonce="' + base64.b64encode(
-        "1.0:é".encode()).decode() + '", uri="/x", response="00"'
+    forged_nonce = (
+        'Digest username="root", nonce="' + base64.b64encode("1.0:é".encode()).decode() + '", uri="/x", response="00"'
+    )
     assert digest.check("GET", forged_nonce, uri="/x") == (False, False)
 
 
 def test_non_ascii_account_over_http():
-    with VirtualAxisCamera(MovingSquare(), fps=20, auth="basic", username="jörg",
-                           password="pässwörd") as server:
+    with VirtualAxisCamera(MovingSquare(), fps=20, auth="basic", username="jörg", password="pässwörd") as server:
         with MjpegCamera(server.url(), "jörg", "pässwörd", timeout_s=2.0) as camera:
             assert camera.wait_for_frame(timeout_s=3.0) is not None
         # A client sending other non-ASCII credentials gets a 401, not a dropped connection.
         with socket.create_connection(("127.0.0.1", server.port), timeout=3.0) as sock:
-            sock.sendall(f"GET /axis-cgi/jpg/image.cgi HTTP/1.0\r\nAuthorization: "
-                         f"{basic('jörg', 'falsch-ß')}\r\n\r\n".encode())
+            sock.sendall(
+                f"GET /axis-cgi/jpg/image.cgi HTTP/1.0\r\nAuthorization: {basic('jörg', 'falsch-ß')}\r\n\r\n".encode()
+            )
             answer = sock.recv(4096)
         assert answer.startswith(b"HTTP/1.0 401"), answer[:80]
         assert server.stats()["auth_refusals"] >= 1

@@ -67,10 +67,13 @@ class StallOnce:
 @pytest.mark.parametrize("send_timestamps", [True, False], ids=["x-timestamp", "no-timestamp"])
 def test_a_stalled_reader_never_hands_out_queued_pictures_as_fresh(send_timestamps):
     sources = [RememberingSource(i / 3) for i in range(3)]
-    servers = [VirtualAxisCamera(s, fps=20, name=f"v{i + 1}", send_timestamps=send_timestamps).start()
-               for i, s in enumerate(sources)]
-    rig = SyncedRig.from_urls([s.url() for s in servers], sync_tolerance_s=TOLERANCE_S,
-                              max_age_s=MAX_AGE_S, timeout_s=2.0)
+    servers = [
+        VirtualAxisCamera(s, fps=20, name=f"v{i + 1}", send_timestamps=send_timestamps).start()
+        for i, s in enumerate(sources)
+    ]
+    rig = SyncedRig.from_urls(
+        [s.url() for s in servers], sync_tolerance_s=TOLERANCE_S, max_age_s=MAX_AGE_S, timeout_s=2.0
+    )
     stalls = [StallOnce() for _ in rig.cameras]
     for camera, stall in zip(rig.cameras, stalls):
         camera.add_listener(stall)
@@ -117,6 +120,7 @@ def test_a_stalled_reader_never_hands_out_queued_pictures_as_fresh(send_timestam
 
 
 # -- the camera's judgement on exactly scripted streams --------------------------------------
+
 
 def tiny_jpeg(i):
     image = np.full((32, 48, 3), (7 * i) % 256, np.uint8)
@@ -198,8 +202,9 @@ def test_a_picture_that_waited_is_late_by_its_server_stamp_whatever_the_clock_of
     now = waited.timestamp + 0.01
     refusal = SyncedRig([FakeHistory("cam1", [waited])], 0.025, 0.2).latest(now=now)
     assert not refusal.ok
-    assert re.search(r"cam1 newest picture is 3[01]\d ms old; it arrived 3[01]\d ms behind real time",
-                     refusal.reason), refusal.reason
+    assert re.search(
+        r"cam1 newest picture is 3[01]\d ms old; it arrived 3[01]\d ms behind real time", refusal.reason
+    ), refusal.reason
     # Young enough for a lenient max age, and still refused: it came out of a queue.
     lenient = SyncedRig([FakeHistory("cam1", [waited])], 0.025, 1.0).latest(now=now)
     assert not lenient.ok and lenient.ages_s[0] == pytest.approx(0.31, abs=0.02)
@@ -213,12 +218,12 @@ def test_without_stamps_a_burst_after_a_silence_is_late_until_real_time_pace():
         for i in range(6):
             send(part(i))
             time.sleep(0.05)
-        time.sleep(0.4)                          # silence ...
+        time.sleep(0.4)  # silence ...
         send(b"".join(part(i) for i in range(6, 10)))  # ... then four queued pictures at once
-        for i in range(10, 13):                  # the rest of the backlog, read one by one
+        for i in range(10, 13):  # the rest of the backlog, read one by one
             time.sleep(0.004)
             send(part(i))
-        for i in range(13, 17):                  # real-time pace again
+        for i in range(13, 17):  # real-time pace again
             time.sleep(0.05)
             send(part(i))
 
@@ -246,5 +251,7 @@ class FakeHistory:
 
     def health(self):
         from assys.cameras import CameraHealth
-        return CameraHealth(self.name, "http://fake", "streaming", 20.0, 1, None, None, 0.0, 0,
-                            0, 0, None, "", 0, 0, None)
+
+        return CameraHealth(
+            self.name, "http://fake", "streaming", 20.0, 1, None, None, 0.0, 0, 0, 0, None, "", 0, 0, None
+        )

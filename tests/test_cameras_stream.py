@@ -104,8 +104,9 @@ def test_unreachable_camera_counts_every_failed_attempt():
     with socket.socket() as s:  # a port nobody listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    camera = MjpegCamera(f"http://127.0.0.1:{port}/axis-cgi/mjpg/video.cgi", timeout_s=0.5,
-                         backoff_initial_s=0.02, backoff_max_s=0.08).start()
+    camera = MjpegCamera(
+        f"http://127.0.0.1:{port}/axis-cgi/mjpg/video.cgi", timeout_s=0.5, backoff_initial_s=0.02, backoff_max_s=0.08
+    ).start()
     try:
         time.sleep(0.5)
         health = camera.health()
@@ -146,10 +147,13 @@ class HangUpServer:
             with conn:
                 if self.send_picture:
                     conn.recv(4096)
-                    conn.sendall(b"HTTP/1.0 200 OK\r\nContent-Type: multipart/x-mixed-replace; "
-                                 b"boundary=b\r\n\r\n--b\r\nContent-Type: image/jpeg\r\n"
-                                 + f"Content-Length: {len(picture)}\r\n\r\n".encode() + picture
-                                 + b"\r\n--b\r\n")
+                    conn.sendall(
+                        b"HTTP/1.0 200 OK\r\nContent-Type: multipart/x-mixed-replace; "
+                        b"boundary=b\r\n\r\n--b\r\nContent-Type: image/jpeg\r\n"
+                        + f"Content-Length: {len(picture)}\r\n\r\n".encode()
+                        + picture
+                        + b"\r\n--b\r\n"
+                    )
                     time.sleep(0.01)
 
     def close(self):
@@ -161,15 +165,17 @@ class HangUpServer:
 @pytest.mark.parametrize("send_picture", [False, True], ids=["hang-up", "one-picture-then-hang-up"])
 def test_reconnect_backoff_doubles_to_the_cap_and_resets_after_a_picture(send_picture):
     server = HangUpServer(send_picture)
-    camera = MjpegCamera(f"http://127.0.0.1:{server.port}/video", timeout_s=1.0,
-                         backoff_initial_s=0.05, backoff_max_s=0.4)
+    camera = MjpegCamera(
+        f"http://127.0.0.1:{server.port}/video", timeout_s=1.0, backoff_initial_s=0.05, backoff_max_s=0.4
+    )
     try:
         camera.start()
         deadline = time.monotonic() + 4.0
+
         def settled():  # >= 7 attempts, the last one finished: waiting in backoff
             h = camera.health()
-            return len(server.accepted) >= 7 and h.state == "backoff" \
-                and h.connect_attempts == len(server.accepted)
+            return len(server.accepted) >= 7 and h.state == "backoff" and h.connect_attempts == len(server.accepted)
+
         while not settled() and time.monotonic() < deadline:
             time.sleep(0.002)
         health = camera.health()
@@ -212,6 +218,7 @@ def test_bad_arguments_are_named():
 
 
 # -- other servers: hand-written multipart variants over a raw socket --------------------------
+
 
 class RawStreamServer:
     """A minimal non-AXIS server: sends ``head`` then ``parts`` (bytes) on every connection."""
@@ -262,12 +269,20 @@ VARIANT_SERVERS = {
     # (response head, part template builder, chunked)
     "lf_no_length_dashed_boundary": (
         b"HTTP/1.0 200 OK\nContent-Type: multipart/x-mixed-replace;boundary=--ipcamera\n\n",
-        lambda body: b"--ipcamera\nContent-Type: image/jpeg\nX-Whatever: 1\n\n" + body + b"\n", False),
+        lambda body: b"--ipcamera\nContent-Type: image/jpeg\nX-Whatever: 1\n\n" + body + b"\n",
+        False,
+    ),
     "http11_chunked_quoted_boundary": (
         b"HTTP/1.1 200 OK\r\nTransfer-Encoding: chunked\r\n"
         b'Content-Type: multipart/x-mixed-replace; boundary="frame"\r\n\r\n',
-        lambda body: b"\r\n--frame\r\nContent-Type: image/jpeg\r\nContent-Length: "
-                     + str(len(body)).encode() + b"\r\n\r\n" + body, True),
+        lambda body: (
+            b"\r\n--frame\r\nContent-Type: image/jpeg\r\nContent-Length: "
+            + str(len(body)).encode()
+            + b"\r\n\r\n"
+            + body
+        ),
+        True,
+    ),
 }
 
 
@@ -281,8 +296,9 @@ def test_reads_non_axis_multipart_servers(name):
     server = RawStreamServer(head, parts, chunked=chunked)
     try:
         # The server sends its five parts at once; read every one (not only the newest).
-        with MjpegCamera(f"http://127.0.0.1:{server.port}/stream", timeout_s=1.0, history=8,
-                         skip_queued=False) as camera:
+        with MjpegCamera(
+            f"http://127.0.0.1:{server.port}/stream", timeout_s=1.0, history=8, skip_queued=False
+        ) as camera:
             deadline = time.monotonic() + 3.0
             while len(camera.recent()) < 5 and time.monotonic() < deadline:
                 time.sleep(0.02)

@@ -8,8 +8,15 @@ import math
 import numpy as np
 import pytest
 
-from assys.config_tables import (check_fields, check_finite, check_integer, check_non_negative, check_poses,
-                                 check_positive, is_finite_number)
+from assys.config_tables import (
+    check_fields,
+    check_finite,
+    check_integer,
+    check_non_negative,
+    check_poses,
+    check_positive,
+    is_finite_number,
+)
 
 
 class _Refused(ValueError):
@@ -52,9 +59,12 @@ def test_check_fields_walks_every_named_field_with_its_prefix():
         a, b, c, d = 1.0, 0.0, -7.0, 2
 
     check_fields(Config(), positive=("a",), non_negative=("b",), finite=("c",), integers=("d",), prefix="C.")
-    for field, value, message in (("a", 0.0, "C.a must be a number > 0"), ("b", -1.0, "C.b must be a number >= 0"),
-                                  ("c", math.nan, "C.c must be a finite number"),
-                                  ("d", 0, "C.d must be an integer >= 1")):
+    for field, value, message in (
+        ("a", 0.0, "C.a must be a number > 0"),
+        ("b", -1.0, "C.b must be a number >= 0"),
+        ("c", math.nan, "C.c must be a finite number"),
+        ("d", 0, "C.d must be an integer >= 1"),
+    ):
         config = Config()
         setattr(config, field, value)
         with pytest.raises(ValueError, match=message):
@@ -64,9 +74,12 @@ def test_check_fields_walks_every_named_field_with_its_prefix():
 def test_poses_must_be_finite_k_by_6():
     poses = check_poses([[1, 2, 3, 4, 5, 6]], "program")
     assert poses.dtype == float and poses.shape == (1, 6)
-    for bad, detail in (([], r"got shape \(0,\)"), ([[1, 2, 3]], r"got shape \(1, 3\)"),
-                        ([[1, 2, 3, 4, 5, 6], [1, 2, 3]], "got"),
-                        ([[0] * 6, [0, 0, 0, 0, math.inf, 0]], r"rows \[1\] are not finite")):
+    for bad, detail in (
+        ([], r"got shape \(0,\)"),
+        ([[1, 2, 3]], r"got shape \(1, 3\)"),
+        ([[1, 2, 3, 4, 5, 6], [1, 2, 3]], "got"),
+        ([[0] * 6, [0, 0, 0, 0, math.inf, 0]], r"rows \[1\] are not finite"),
+    ):
         with pytest.raises(ValueError, match=rf"program must be finite poses .*\(K, 6\), K >= 1, {detail}"):
             check_poses(bad, "program")
 

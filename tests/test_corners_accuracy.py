@@ -23,8 +23,7 @@ SUPERSAMPLE = 8
 # ----------------------------------------------------------------------------- synthetic images
 
 
-def render_polygons(polygons, levels, shape=(480, 640), background=40, blur_px=0.8, noise=4.0,
-                    jpeg_quality=80, seed=0):
+def render_polygons(polygons, levels, shape=(480, 640), background=40, blur_px=0.8, noise=4.0, jpeg_quality=80, seed=0):
     """Grey image of filled polygons with exact vertices.
 
     Parameters
@@ -125,8 +124,7 @@ def match_corners(found, truth, tolerance=MATCH_PX):
 
 def polygon_accuracy(seeds, blur_px=0.8, noise=4.0, jpeg_quality=80):
     """Recall, false-detection rate and RMS (pixel and sub-pixel) over the polygon scenes."""
-    stats = {"truth": 0, "matched": 0, "found": 0, "false": 0, "errors": [], "errors_sub": [],
-             "per_kind": {}}
+    stats = {"truth": 0, "matched": 0, "found": 0, "false": 0, "errors": [], "errors_sub": [], "per_kind": {}}
     for seed in seeds:
         polygons, kinds, levels = polygon_scene(seed)
         img = render_polygons(polygons, levels, blur_px=blur_px, noise=noise, jpeg_quality=jpeg_quality, seed=seed)
@@ -192,8 +190,14 @@ def test_circles_and_mild_ellipses_have_no_corners(seed):
     # Aspect ratios up to 1.2. He & Yung's round-corner test keeps a curvature peak reaching
     # C = 1.5 times the mean over its region of support; an ellipse's major-axis ends reach that
     # near aspect 1.3 (docs/corners.md), where its ends become corners by design.
-    shapes = [ellipse((110, 120), 70, 70, 0), ellipse((320, 120), 80, 68, 0.3), ellipse((530, 120), 50, 42, 1.0),
-              ellipse((150, 350), 40, 40, 0), ellipse((400, 350), 110, 92, 2.0), ellipse((570, 380), 25, 25, 0)]
+    shapes = [
+        ellipse((110, 120), 70, 70, 0),
+        ellipse((320, 120), 80, 68, 0.3),
+        ellipse((530, 120), 50, 42, 1.0),
+        ellipse((150, 350), 40, 40, 0),
+        ellipse((400, 350), 110, 92, 2.0),
+        ellipse((570, 380), 25, 25, 0),
+    ]
     img = render_polygons(shapes, [200, 170, 220, 190, 160, 210], seed=seed)
     found = detect_corners(img)
     assert found.shape == (0, 2), found
@@ -357,16 +361,22 @@ def test_blox_overlay_is_written(tmp_path):
 
 
 def _report():  # pragma: no cover - the figures docs/corners.md quotes
-    for label, kw in (("clean", dict(blur_px=0, noise=0, jpeg_quality=0)),
-                      ("blur 0.8, noise 4, JPEG 80", dict(blur_px=0.8, noise=4.0, jpeg_quality=80)),
-                      ("blur 1.2, noise 6, JPEG 70", dict(blur_px=1.2, noise=6.0, jpeg_quality=70))):
+    for label, kw in (
+        ("clean", dict(blur_px=0, noise=0, jpeg_quality=0)),
+        ("blur 0.8, noise 4, JPEG 80", dict(blur_px=0.8, noise=4.0, jpeg_quality=80)),
+        ("blur 1.2, noise 6, JPEG 70", dict(blur_px=1.2, noise=6.0, jpeg_quality=70)),
+    ):
         s = polygon_accuracy(POLYGON_SEEDS, **kw)
-        print(f"polygons [{label}]: recall {s['matched'] / s['truth']:.3f} ({s['matched']}/{s['truth']}), "
-              f"false {s['false'] / s['found']:.3f} ({s['false']}/{s['found']}), "
-              f"RMS {rms(s['errors']):.2f} px, sub-pixel RMS {rms(s['errors_sub']):.2f} px")
+        print(
+            f"polygons [{label}]: recall {s['matched'] / s['truth']:.3f} ({s['matched']}/{s['truth']}), "
+            f"false {s['false'] / s['found']:.3f} ({s['false']}/{s['found']}), "
+            f"RMS {rms(s['errors']):.2f} px, sub-pixel RMS {rms(s['errors_sub']):.2f} px"
+        )
         for kind, k in sorted(s["per_kind"].items()):
-            print(f"    {kind:9s} recall {k['matched'] / k['truth']:.3f}  RMS {rms(k['errors']):.2f}  "
-                  f"sub-pixel RMS {rms(k['errors_sub']):.2f}")
+            print(
+                f"    {kind:9s} recall {k['matched'] / k['truth']:.3f}  RMS {rms(k['errors']):.2f}  "
+                f"sub-pixel RMS {rms(k['errors_sub']):.2f}"
+            )
     for q in (1.0, 1.1, 1.2, 1.3, 1.5, 2.0):
         with_corners = 0
         for b in (25, 40, 60):
@@ -376,15 +386,19 @@ def _report():  # pragma: no cover - the figures docs/corners.md quotes
         print(f"ellipse aspect {q:.1f}: {with_corners}/9 with corners")
     s = sim_accuracy(range(12))
     e, es = np.asarray(s["errors"]), np.asarray(s["errors_sub"])
-    print(f"sim boxes (12 scenes, 3 views, top corners): recall {s['matched'] / s['truth']:.3f} "
-          f"({s['matched']}/{s['truth']}), RMS {rms(e):.2f} px (median {np.median(e):.2f}), sub-pixel RMS "
-          f"{rms(es):.2f} px (median {np.median(es):.2f}, 90% {np.percentile(es, 90):.2f}); detections in the "
-          f"ROIs that are no box vertex: {s['not_vertex']}/{s['found']}")
+    print(
+        f"sim boxes (12 scenes, 3 views, top corners): recall {s['matched'] / s['truth']:.3f} "
+        f"({s['matched']}/{s['truth']}), RMS {rms(e):.2f} px (median {np.median(e):.2f}), sub-pixel RMS "
+        f"{rms(es):.2f} px (median {np.median(es):.2f}, 90% {np.percentile(es, 90):.2f}); detections in the "
+        f"ROIs that are no box vertex: {s['not_vertex']}/{s['found']}"
+    )
     folder = SHARED_DATA / "vgg-model-house"
     if folder.is_dir():
         ours, theirs, chance, n_ours, n_theirs = house_agreement(folder)
-        print(f"VGG house (10 views): {ours:.3f} of our {n_ours} corners within 3 px of a Harris corner, "
-              f"{theirs:.3f} of the {n_theirs} Harris corners within 3 px of ours (chance {chance:.3f})")
+        print(
+            f"VGG house (10 views): {ours:.3f} of our {n_ours} corners within 3 px of a Harris corner, "
+            f"{theirs:.3f} of the {n_theirs} Harris corners within 3 px of ours (chance {chance:.3f})"
+        )
     blox = SHARED_DATA / "corner-images" / "blox.jpg"
     if blox.is_file():
         out_dir = Path(__file__).resolve().parents[1] / "out" / "corners"

@@ -5,11 +5,11 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from conftest import random_workspace_points
+from vgg_house import IMAGE_SIZE, load_house
 
 import assys
 from assys import Camera, CameraRig, fundamental_matrix, triangulate
-from conftest import random_workspace_points
-from vgg_house import IMAGE_SIZE, load_house
 
 
 def test_project_matches_cv2_projectPoints(rig, rng):
@@ -32,8 +32,13 @@ def test_undistort_matches_cv2_undistortPoints(rig):
     cam = rig["cam2"]
     uu, vv = np.meshgrid(np.linspace(0, 639, 33), np.linspace(0, 479, 25))
     uv = np.column_stack([uu.ravel(), vv.ravel()])
-    expected = cv2.undistortPoints(uv.reshape(-1, 1, 2), cam.K, cam.dist, P=cam.K,
-                                   criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-15))
+    expected = cv2.undistortPoints(
+        uv.reshape(-1, 1, 2),
+        cam.K,
+        cam.dist,
+        P=cam.K,
+        criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-15),
+    )
     # OpenCV's fixed-point iteration and our Newton solve the same equation; they agree closely.
     np.testing.assert_allclose(cam.undistort_points(uv), expected.reshape(-1, 2), atol=1e-4)
 
@@ -106,6 +111,7 @@ def test_triangulate_matches_cv2_triangulatePoints(rig, rng):
     a, b = rig["cam1"], rig["cam2"]
     pts = random_workspace_points(rng, 100)
     noisy = [c.project(pts) + rng.normal(0, 0.5, (100, 2)) for c in (a, b)]
+
     def cv2_triangulate(pixels):
         ideal = [c.undistort_points(p) for c, p in zip((a, b), pixels)]
         h = cv2.triangulatePoints(a.P, b.P, ideal[0].T, ideal[1].T)

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import random_workspace_points
+from vgg_house import load_house
 
 from assys import Camera
 from assys.matching import ViewMatcher, match_views
-from conftest import random_workspace_points
-from vgg_house import load_house
 
 
 def shuffled_projections(cams, pts, rng, noise_px=0.0, distractors=0):
@@ -56,8 +56,10 @@ def test_noisy_corners_with_distractors(rig, rng):
 def test_points_hidden_in_one_of_four_views_are_still_matched(rng):
     """N = 4: a point missing in view 1 is seeded from the other pairs."""
     K = np.array([[555.0, 0, 320], [0, 555, 240], [0, 0, 1]])
-    cams = [Camera.look_at([900 + 700 * np.cos(a), 700 * np.sin(a), 2800], [900, 0, 0], K, name=f"c{i}")
-            for i, a in enumerate(np.radians([0, 90, 180, 270]))]
+    cams = [
+        Camera.look_at([900 + 700 * np.cos(a), 700 * np.sin(a), 2800], [900, 0, 0], K, name=f"c{i}")
+        for i, a in enumerate(np.radians([0, 90, 180, 270]))
+    ]
     pts = random_workspace_points(rng, 30)
     corners, truth = shuffled_projections(cams, pts, rng)
     corners[0] = np.delete(corners[0], truth[:10, 0], axis=0)  # first 10 points unseen in view 0

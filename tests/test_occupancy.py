@@ -96,8 +96,10 @@ SCENES = {
     "thin cylinder": [cylinder_obstacle(700.0, -300.0, 70.0, 1500.0)],
     "table": [table(1000.0, 100.0, 10.0, top_mm=(700.0, 500.0), height_mm=750.0)],
     "person": [person(850.0, -150.0, 30.0)],
-    "L-shape + cylinder": [l_shape(800.0, 250.0, -20.0, long_mm=500.0, short_mm=350.0),
-                           cylinder_obstacle(1200.0, -450.0, 200.0, 600.0)],
+    "L-shape + cylinder": [
+        l_shape(800.0, 250.0, -20.0, long_mm=500.0, short_mm=350.0),
+        cylinder_obstacle(1200.0, -450.0, 200.0, 600.0),
+    ],
 }
 
 
@@ -108,7 +110,9 @@ def test_grid_geometry(occ, rig):
     centers = occ.voxel_centers()
     assert centers.shape == (60 * 80 * 95, 3)
     np.testing.assert_allclose(centers[0], np.array(MIN_MM) + VOXEL_MM / 2)
-    np.testing.assert_allclose(centers.reshape(occ.shape + (3,))[3, 5, 7], np.array(MIN_MM) + (np.array([3, 5, 7]) + 0.5) * VOXEL_MM)
+    np.testing.assert_allclose(
+        centers.reshape(occ.shape + (3,))[3, 5, 7], np.array(MIN_MM) + (np.array([3, 5, 7]) + 0.5) * VOXEL_MM
+    )
     assert occ.coverage.dtype == np.uint8 and occ.coverage.shape == occ.shape
     assert occ.coverage.max() == 3
     with pytest.raises(ValueError):
@@ -135,7 +139,7 @@ def test_tables_follow_the_camera_model(occ, rig):
         corners = np.stack([cam.project(centers[seen] + o) for o in offsets], axis=1)
         r = np.linalg.norm(corners - u[:, None, :], axis=2).max(axis=1)
         need = r + occ.margin_px + np.sqrt(0.5) + np.linalg.norm(u - p, axis=1)
-        assert np.all(thr[seen] >= np.floor(need ** 2 - 1e-6))
+        assert np.all(thr[seen] >= np.floor(need**2 - 1e-6))
 
 
 def test_empty_cell_is_free_where_seen(occ, rig):
@@ -156,7 +160,9 @@ def test_every_voxel_centre_inside_an_obstacle_is_occupied(occ, rig, rays, name)
     res = occ.update(labels)
     truth = occupancy_truth(CellScene(obstacles=tuple(obstacles)), occ.origin_mm, occ.shape, occ.voxel_mm)
     assert truth.sum() > 20
-    assert np.all(res.grid[truth] == OCCUPIED), f"{name}: {int(np.sum(res.grid[truth] != OCCUPIED))} true voxels not occupied"
+    assert np.all(res.grid[truth] == OCCUPIED), (
+        f"{name}: {int(np.sum(res.grid[truth] != OCCUPIED))} true voxels not occupied"
+    )
     # Those voxels are seen (their centres project onto the silhouettes).
     assert np.all(res.evidence[truth] >= 1)
     # The rule itself, evaluated independently.
@@ -179,7 +185,9 @@ def test_free_space_beside_an_obstacle_is_free(occ, rig, rays):
     box = Box.on_floor(900.0, 0.0, (250.0, 250.0, 350.0))
     res = occ.update(render_labels(rig, rays, [box_obstacle(box)]))
     centers = occ.voxel_centers().reshape(occ.shape + (3,))
-    horizontal = np.linalg.norm(np.maximum(np.abs(centers[..., :2] - box.center_mm[:2]) - box.size_mm[:2] / 2, 0.0), axis=-1)
+    horizontal = np.linalg.norm(
+        np.maximum(np.abs(centers[..., :2] - box.center_mm[:2]) - box.size_mm[:2] / 2, 0.0), axis=-1
+    )
     far = (horizontal > 450.0) & (occ.coverage > 0)
     assert far.sum() > 100_000
     assert np.all(res.grid[far] == FREE)
@@ -197,7 +205,7 @@ def test_cluster_boxes_contain_every_occupied_voxel_cube(occ, rig, rays):
         inside_bounds = np.all((idx >= cl.index_min) & (idx <= cl.index_max), axis=1)
         cube_in_box = np.all([cl.box.contains(centers + o) for o in offsets], axis=0)
         held |= inside_bounds & cube_in_box
-        assert cl.volume_mm3 == pytest.approx(cl.voxel_count * occ.voxel_mm ** 3)
+        assert cl.volume_mm3 == pytest.approx(cl.voxel_count * occ.voxel_mm**3)
     assert held.all()
     # The two obstacles are apart: at least two seen clusters, largest first.
     assert len([c for c in res.clusters if c.seen]) >= 2

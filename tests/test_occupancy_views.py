@@ -8,8 +8,15 @@ import numpy as np
 import pytest
 
 from assys.box import Box
-from assys.perception.occupancy_views import (COLOURS, coverage_map, draw_labels, draw_voxels_over, encode_png,
-                                              occupancy_over_views, occupancy_views)
+from assys.perception.occupancy_views import (
+    COLOURS,
+    coverage_map,
+    draw_labels,
+    draw_voxels_over,
+    encode_png,
+    occupancy_over_views,
+    occupancy_views,
+)
 
 ORIGIN = np.array([300.0, -800.0, 0.0])
 VOXEL = 20.0
@@ -55,7 +62,7 @@ def test_a_voxel_at_a_known_position_appears_at_its_pixel_in_every_view():
     top = pic.panels["top"]
     assert _expected_px(point, top)[1] < _expected_px(point - [0, 200, 0], top)[1]
     left, ptop, w, h = top.rect_px
-    rows, cols = np.nonzero(np.all(pic.image[ptop:ptop + h, left:left + w] == COLOURS["occupied"], axis=2))
+    rows, cols = np.nonzero(np.all(pic.image[ptop : ptop + h, left : left + w] == COLOURS["occupied"], axis=2))
     assert len(rows) == 64  # the voxel's 20 mm square = 8 x 8 px, drawn once
     # centre of the drawn square = the voxel centre (pixel centres sit at index + 0.5)
     assert cols.mean() + left + 0.5 == pytest.approx(_expected_px(point, top)[0], abs=0.6)
@@ -65,7 +72,11 @@ def test_a_voxel_at_a_known_position_appears_at_its_pixel_in_every_view():
 def test_states_have_their_colours_and_priority_along_the_line_of_sight():
     grid = np.zeros(SHAPE, np.uint8)
     evidence = np.zeros(SHAPE, np.uint8)
-    seen, hidden, robot = np.array([710.0, 10.0, 510.0]), np.array([1310.0, -490.0, 110.0]), np.array([510.0, 610.0, 910.0])
+    seen, hidden, robot = (
+        np.array([710.0, 10.0, 510.0]),
+        np.array([1310.0, -490.0, 110.0]),
+        np.array([510.0, 610.0, 910.0]),
+    )
     grid[_index(seen)] = 1
     evidence[_index(seen)] = 2
     grid[_index(hidden)] = 1
@@ -92,8 +103,18 @@ def test_boxes_are_outlined_where_their_corners_are_and_not_inside():
     pic = occupancy_views(grid, ORIGIN, VOXEL, [box, other], counts=[True, False], px_per_mm=0.4)
     img = pic.image
     top, xz = pic.panels["top"], pic.panels["xz"]
-    near = lambda xy, colour, r=2: np.any(np.all(img[int(xy[1]) - r:int(xy[1]) + r + 1,  # noqa: E731
-                                                    int(xy[0]) - r:int(xy[0]) + r + 1] == colour, axis=2))
+    near = (
+        lambda xy, colour, r=2: np.any(
+            np.all(
+                img[
+                    int(xy[1]) - r : int(xy[1]) + r + 1,  # noqa: E731
+                    int(xy[0]) - r : int(xy[0]) + r + 1,
+                ]
+                == colour,
+                axis=2,
+            )
+        )
+    )
     for corner in box.corners():
         assert near(_expected_px(corner, top), COLOURS["box"])
         assert near(_expected_px(corner, xz), COLOURS["box"])
@@ -107,9 +128,9 @@ def test_boxes_are_outlined_where_their_corners_are_and_not_inside():
     pic = occupancy_views(grid, ORIGIN, VOXEL, [past], px_per_mm=0.4)
     left, ptop, w, h = pic.panels["top"].rect_px
     x_end = _expected_px(past.corners()[1] * [0, 1, 1] + [1650.0, 0, 0], pic.panels["top"])
-    beyond = pic.image[ptop:ptop + h, left + w + 2:int(x_end[0]) + 3]
+    beyond = pic.image[ptop : ptop + h, left + w + 2 : int(x_end[0]) + 3]
     assert not np.any(np.all(beyond == COLOURS["box"], axis=2))
-    inside = pic.image[ptop:ptop + h, left:left + w]
+    inside = pic.image[ptop : ptop + h, left : left + w]
     assert np.any(np.all(inside == COLOURS["box"], axis=2))
 
 
@@ -144,7 +165,7 @@ def test_voxels_are_drawn_over_the_camera_image_at_their_projection(cams):
     img2 = np.zeros((h, w, 3), np.uint8)
     draw_voxels_over(img2, cam, np.zeros(SHAPE, np.uint8), ORIGIN, VOXEL, [box])
     for p in cam.project(box.corners()):
-        assert np.any(img2[int(p[1]) - 2:int(p[1]) + 3, int(p[0]) - 2:int(p[0]) + 3, 1] > 100)
+        assert np.any(img2[int(p[1]) - 2 : int(p[1]) + 3, int(p[0]) - 2 : int(p[0]) + 3, 1] > 100)
     with pytest.raises(ValueError, match="image is"):
         draw_voxels_over(np.zeros((10, 10, 3), np.uint8), cam, grid, ORIGIN, VOXEL)
 
@@ -152,7 +173,7 @@ def test_voxels_are_drawn_over_the_camera_image_at_their_projection(cams):
 def test_shadow_pixels_are_flagged_and_nothing_else_changes():
     img = np.full((40, 60, 3), 100, np.uint8)
     labels = np.zeros((40, 60), np.uint8)
-    labels[5:15, 5:15] = 2   # SHADOW
+    labels[5:15, 5:15] = 2  # SHADOW
     labels[20:30, 30:40] = 1  # FOREGROUND: not tinted
     labels[30:35, 0:10] = 3  # UNKNOWN
     draw_labels(img, labels)
@@ -186,15 +207,17 @@ def test_over_views_put_the_views_side_by_side_with_the_names(cams):
 def test_coverage_map_colours_follow_the_fewest_cameras_of_each_band():
     cov = np.full((10, 10, 10), 3, np.uint8)  # 200 mm cube of 20 mm voxels, bands of 100 mm = 5 layers
     origin = np.zeros(3)
-    cov[2, 3, 7] = 0   # one voxel no camera sees, in band 1 (z 100-200)
-    cov[6, 6, 1] = 1   # one camera only, band 0
-    cov[8, 1, 4] = 2   # two cameras, band 0
+    cov[2, 3, 7] = 0  # one voxel no camera sees, in band 1 (z 100-200)
+    cov[6, 6, 1] = 1  # one camera only, band 0
+    cov[8, 1, 4] = 2  # two cameras, band 0
     pic = coverage_map(cov, origin, 20.0, band_mm=100.0, px_per_mm=1.0)
     assert set(pic.panels) == {"band 0", "band 1"}
 
     def colours_at(band, i, j):  # the 3 x 3 pixels round the cell's centre (a grid line may cross one)
         x, y = _expected_px(np.array([i + 0.5, j + 0.5, 0.0]) * 20.0, pic.panels[band])
-        return {tuple(int(c) for c in p) for p in pic.image[int(y) - 1:int(y) + 2, int(x) - 1:int(x) + 2].reshape(-1, 3)}
+        return {
+            tuple(int(c) for c in p) for p in pic.image[int(y) - 1 : int(y) + 2, int(x) - 1 : int(x) + 2].reshape(-1, 3)
+        }
 
     assert COLOURS["cov0"] in colours_at("band 1", 2, 3)
     assert COLOURS["cov0"] not in colours_at("band 0", 2, 3)
@@ -219,7 +242,7 @@ def test_coverage_map_of_the_default_rig_is_red_where_no_camera_sees(cams):
     for (i, j), colour in ((blind[0], COLOURS["cov0"]), (seen[len(seen) // 2], COLOURS["cov3"])):
         centre = occ.origin_mm + (np.array([i, j, 30]) + 0.5) * occ.voxel_mm
         xy = _expected_px(centre, pic.panels["band 1"])
-        patch = pic.image[int(xy[1]) - 1:int(xy[1]) + 2, int(xy[0]) - 1:int(xy[0]) + 2].reshape(-1, 3)
+        patch = pic.image[int(xy[1]) - 1 : int(xy[1]) + 2, int(xy[0]) - 1 : int(xy[0]) + 2].reshape(-1, 3)
         assert any(tuple(int(c) for c in p) == colour for p in patch)
 
 
@@ -246,13 +269,14 @@ def test_assys_reconstruct_writes_the_occupancy_pictures(tmp_path):
     import cv2
 
     from assys.app.reconstruct import run
+
     args = argparse.Namespace(rig=None, background=None, images=None, seed=1, out=tmp_path)
     run(args)
     for name in ("views.png", "box3d.png", "occupancy.png", "occupancy_views.png", "coverage.png"):
         assert (tmp_path / name).is_file(), name
     top = cv2.imread(str(tmp_path / "occupancy.png"))
     assert np.count_nonzero(np.all(top == COLOURS["occupied"], axis=2)) > 500  # the obstacle's voxels
-    assert np.count_nonzero(np.all(top == COLOURS["box"], axis=2)) > 100       # and its box
+    assert np.count_nonzero(np.all(top == COLOURS["box"], axis=2)) > 100  # and its box
     over = cv2.imread(str(tmp_path / "occupancy_views.png"))
     assert over.shape == (480, 3 * 640, 3)
     cov = cv2.imread(str(tmp_path / "coverage.png"))
@@ -266,15 +290,42 @@ def test_assys_coverage_writes_the_map_and_prints_the_bands(tmp_path, capsys, ca
     from assys.occupancy import Occupancy
 
     out = tmp_path / "cov.png"
-    assert main(["coverage", "--min", "-300", "-1400", "0", "--max", "2100", "1400", "2000", "--voxel", "40",
-                 "--band", "400", "--outline", "300", "-800", "1500", "800", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "coverage",
+                "--min",
+                "-300",
+                "-1400",
+                "0",
+                "--max",
+                "2100",
+                "1400",
+                "2000",
+                "--voxel",
+                "40",
+                "--band",
+                "400",
+                "--outline",
+                "300",
+                "-800",
+                "1500",
+                "800",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     img = cv2.imread(str(out))
     assert img is not None and img.shape[1] > 600
     printed = capsys.readouterr().out
     bands = Occupancy(cams, (-300, -1400, 0), (2100, 1400, 2000), 40.0).coverage_summary(400.0)
     assert len(bands) == 6  # five 400 mm bands and the whole volume
     for b in bands[:-1]:  # every band's "< 2 cameras" figure as the Occupancy computes it
-        row = next(line for line in printed.splitlines() if line.strip().startswith(f"{b.z_min_mm:.0f}-{b.z_max_mm:.0f}"))
+        row = next(
+            line for line in printed.splitlines() if line.strip().startswith(f"{b.z_min_mm:.0f}-{b.z_max_mm:.0f}")
+        )
         assert row.split()[-1] == f"{100 * b.fraction_below_two:.1f}%"
     assert bands[0].fraction_below_two < bands[-2].fraction_below_two  # blind towards the ceiling
     assert np.count_nonzero(np.all(img == COLOURS["cov0"], axis=2)) > 1000

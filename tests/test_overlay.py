@@ -24,7 +24,7 @@ def _blank(cam):
 
 def _drawn_near(img, p, radius_px=2):
     x, y = int(round(p[0])), int(round(p[1]))
-    return img[max(0, y - radius_px):y + radius_px + 1, max(0, x - radius_px):x + radius_px + 1].any()
+    return img[max(0, y - radius_px) : y + radius_px + 1, max(0, x - radius_px) : x + radius_px + 1].any()
 
 
 def test_box_edges_are_the_twelve_edges_of_the_corners():
@@ -67,7 +67,13 @@ def test_draw_view_keeps_the_input_and_marks_the_first_match(cams):
     w, h = cams[0].image_size
     assert picture.shape == (h, 3 * w, 3) and not any(f.any() for f in frames)
     assert _drawn_near(picture, (300.0, 200.0 + 6.0), 1)  # the yellow ring around match 0 in its first view
-    single = draw_view(frames[1], cams, 1, corners_per_view=corners, triplets=triplets,
-                       erase_mask=np.pad(np.ones((20, 20), np.uint8), ((200, h - 220), (200, w - 220))))
+    single = draw_view(
+        frames[1],
+        cams,
+        1,
+        corners_per_view=corners,
+        triplets=triplets,
+        erase_mask=np.pad(np.ones((20, 20), np.uint8), ((200, h - 220), (200, w - 220))),
+    )
     assert _drawn_near(single, (50.0, 60.0 + 4.0), 1) and _drawn_near(single, (200.0, 210.0), 1)
     assert encode_jpeg(single)[:2] == b"\xff\xd8"

@@ -71,6 +71,7 @@ def perturbed(rig, rng, shift_mm=2.0, angle_deg=0.1) -> CameraRig:
 
 # -- watching: presence, policy, motion --------------------------------------------------------
 
+
 def test_empty_cell_is_empty_even_when_the_light_changes(rig):
     renderer = Renderer(rig.cameras, RenderOptions(noise_sigma=2.0, jpeg_quality=70), seed=3)
     detector = learnt(rig, renderer, CellScene())
@@ -155,9 +156,9 @@ def test_an_obstacle_under_the_arm_is_still_seen(rig):
 
 def test_label_components_is_26_connected():
     grid = np.zeros((6, 6, 6), bool)
-    grid[0, 0, 0] = grid[1, 1, 1] = True    # diagonal neighbours: one component
-    grid[4, 4, 4] = grid[4, 4, 5] = True    # face neighbours: another
-    grid[0, 5, 0] = True                    # alone
+    grid[0, 0, 0] = grid[1, 1, 1] = True  # diagonal neighbours: one component
+    grid[4, 4, 4] = grid[4, 4, 5] = True  # face neighbours: another
+    grid[0, 5, 0] = True  # alone
     labels, n = label_components(grid)
     assert n == 3
     assert labels[0, 0, 0] == labels[1, 1, 1] != labels[4, 4, 4] == labels[4, 4, 5]
@@ -165,6 +166,7 @@ def test_label_components_is_26_connected():
 
 
 # -- reconstruction: boxes that explain the images --------------------------------------------
+
 
 def run_scene(rig, renderer, scene, config=CONFIG, detector_rig=None):
     detector = learnt(detector_rig or rig, renderer, scene.background(), config)
@@ -202,10 +204,16 @@ def _taped_box(rng, rig):
     scene = random_scene(rng, rig=rig)
     b = scene.obstacle
     tape = Tape(float(rng.uniform(45, 75)), offset_mm=float(rng.uniform(-0.1, 0.1) * b.size_mm[1]))
-    label = Label((float(rng.uniform(-0.2, 0.2) * b.size_mm[0]), float(rng.uniform(-0.2, 0.2) * b.size_mm[1])),
-                  (min(110.0, 0.45 * b.size_mm[0]), min(80.0, 0.35 * b.size_mm[1])), float(rng.uniform(-15, 15)))
-    return CellScene(obstacle=b, obstacle_material=cardboard_box(int(rng.integers(1000)), tape, (label,)),
-                     light_gain=scene.light_gain)
+    label = Label(
+        (float(rng.uniform(-0.2, 0.2) * b.size_mm[0]), float(rng.uniform(-0.2, 0.2) * b.size_mm[1])),
+        (min(110.0, 0.45 * b.size_mm[0]), min(80.0, 0.35 * b.size_mm[1])),
+        float(rng.uniform(-15, 15)),
+    )
+    return CellScene(
+        obstacle=b,
+        obstacle_material=cardboard_box(int(rng.integers(1000)), tape, (label,)),
+        light_gain=scene.light_gain,
+    )
 
 
 def test_taped_and_labelled_cardboard_never_gives_a_wrong_box(rig):
@@ -290,7 +298,9 @@ def test_uncertainty_covers_the_error_of_a_perturbed_calibration(rig):
         err = corner_errors_mm(rec.box, scene.obstacle).max()
         ratios.append(err / rec.box.uncertainty_mm)
         within += err <= 3.0 * rec.box.uncertainty_mm
-    print(f"\nscored {scored}/{n}, within 3 u: {within}; error / u median {np.median(ratios):.2f} max {max(ratios):.2f}")
+    print(
+        f"\nscored {scored}/{n}, within 3 u: {within}; error / u median {np.median(ratios):.2f} max {max(ratios):.2f}"
+    )
     assert scored >= 0.7 * n
     assert within == scored
 
@@ -300,8 +310,9 @@ def test_calibration_uncertainty_grows_with_the_pose_error(rig):
     scene = CellScene(obstacle=Box.on_floor(950, 50, (300, 260, 350), 25.0))
     u = []
     for shift, angle in ((0.0, 0.0), (2.0, 0.1), (4.0, 0.2)):
-        _, rec = run_scene(rig, renderer, scene, PerceptionConfig(background_frames=3, calib_shift_mm=shift,
-                                                                  calib_angle_deg=angle))
+        _, rec = run_scene(
+            rig, renderer, scene, PerceptionConfig(background_frames=3, calib_shift_mm=shift, calib_angle_deg=angle)
+        )
         assert rec.precise[0], rec.reasons[0]
         u.append(rec.box.uncertainty_mm)
     assert u[0] < u[1] < u[2]
@@ -333,6 +344,7 @@ def test_frames_are_checked(rig):
 
 
 # -- box fit ---------------------------------------------------------------------------------
+
 
 def test_box_fit_exact_four_and_three_corners():
     truth = Box.on_floor(1000, -200, (420, 250, 380), 37.0)
@@ -373,8 +385,9 @@ def test_select_top_face_takes_the_highest_level_cluster():
 def test_square_ratio_reference_values():
     assert square_ratio([[0, 0], [10, 0], [10, 10], [0, 10]]) == pytest.approx(16.0)
     assert square_ratio([[0, 0], [20, 0], [20, 10], [0, 10]]) == pytest.approx(18.0)
-    circle = np.column_stack([np.cos(np.linspace(0, 2 * np.pi, 400, endpoint=False)),
-                              np.sin(np.linspace(0, 2 * np.pi, 400, endpoint=False))])
+    circle = np.column_stack(
+        [np.cos(np.linspace(0, 2 * np.pi, 400, endpoint=False)), np.sin(np.linspace(0, 2 * np.pi, 400, endpoint=False))]
+    )
     assert square_ratio(circle) == pytest.approx(4 * np.pi, rel=1e-3)
 
 
@@ -385,6 +398,7 @@ def test_config_validation_names_the_key():
         PerceptionConfig(guarded_min_mm=(0, 0, 0), guarded_max_mm=(0, 100, 100))
     with pytest.raises(ValueError, match="min_cluster_volume_mm3"):
         PerceptionConfig(min_cluster_volume_mm3=0.0)
-    cfg = PerceptionConfig.from_dict({"match_tol_px": 2.5, "box_fit": {"max_residual_mm": 6.0},
-                                      "guarded_max_mm": [1500, 800, 1000]})
+    cfg = PerceptionConfig.from_dict(
+        {"match_tol_px": 2.5, "box_fit": {"max_residual_mm": 6.0}, "guarded_max_mm": [1500, 800, 1000]}
+    )
     assert cfg.match_tol_px == 2.5 and cfg.box_fit.max_residual_mm == 6.0 and cfg.guarded_max_mm == (1500, 800, 1000)

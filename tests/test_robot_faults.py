@@ -6,7 +6,6 @@ import time
 
 import numpy as np
 import pytest
-
 from conftest import wait_for
 
 from assys.robot import AssysLink, EventKind, RmiLink, RobotState
@@ -25,8 +24,14 @@ def controller():
 
 
 def rmi_link(vc, **kwargs):
-    return RmiLink(port=vc.ports["rmi"], regular_program=DEFAULT_REGULAR_PROGRAM, regular_speed_mm_s=SPEED,
-                   timeout_s=1.0, heartbeat_s=0.05, **kwargs)
+    return RmiLink(
+        port=vc.ports["rmi"],
+        regular_program=DEFAULT_REGULAR_PROGRAM,
+        regular_speed_mm_s=SPEED,
+        timeout_s=1.0,
+        heartbeat_s=0.05,
+        **kwargs,
+    )
 
 
 def collect(link, until_kind, timeout_s=3.0):
@@ -54,9 +59,13 @@ def drain(link, seconds):
 # ------------------------------------------------------------------ refused RMI points end in a hold
 @pytest.mark.parametrize("refused_index", [2, 3])
 def test_rmi_refused_path_point_holds_the_robot(controller, refused_index):
-    path = np.array([[800.0, -350.0, 400.0, 180.0, 0.0, 0.0],
-                     [800.0, -200.0, 400.0, 180.0, 0.0, 0.0],
-                     [800.0, -50.0, 400.0, 180.0, 0.0, 0.0]])
+    path = np.array(
+        [
+            [800.0, -350.0, 400.0, 180.0, 0.0, 0.0],
+            [800.0, -200.0, 400.0, 180.0, 0.0, 0.0],
+            [800.0, -50.0, 400.0, 180.0, 0.0, 0.0],
+        ]
+    )
     path[refused_index - 1] = [800.0, -200.0, -50.0, 180.0, 0.0, 0.0]  # below the floor
     with rmi_link(controller) as link:
         link.hold()
@@ -177,16 +186,32 @@ def test_dead_reader_stops_the_heartbeat_reports_and_the_controller_holds(contro
 
 # ------------------------------------------------------------------ commands answered under instruction load
 def _linear(seq, y, speed=50):
-    return {"Instruction": "FRC_LinearMotion", "SequenceID": seq,
-            "Configuration": {"UToolNumber": 1, "UFrameNumber": 0, "Front": 1, "Up": 1, "Left": 0, "Flip": 0,
-                              "Turn4": 0, "Turn5": 0, "Turn6": 0},
-            "Position": {"X": 800.0, "Y": y, "Z": 400.0, "W": 180.0, "P": 0.0, "R": 0.0},
-            "SpeedType": "mmSec", "Speed": speed, "TermType": "CNT", "TermValue": 100}
+    return {
+        "Instruction": "FRC_LinearMotion",
+        "SequenceID": seq,
+        "Configuration": {
+            "UToolNumber": 1,
+            "UFrameNumber": 0,
+            "Front": 1,
+            "Up": 1,
+            "Left": 0,
+            "Flip": 0,
+            "Turn4": 0,
+            "Turn5": 0,
+            "Turn6": 0,
+        },
+        "Position": {"X": 800.0, "Y": y, "Z": 400.0, "W": 180.0, "P": 0.0, "R": 0.0},
+        "SpeedType": "mmSec",
+        "Speed": speed,
+        "TermType": "CNT",
+        "TermValue": 100,
+    }
 
 
 class RmiClient:
     def __init__(self, vc):
         import socket
+
         with socket.create_connection(("127.0.0.1", vc.ports["rmi"]), timeout=2.0) as first:
             first.sendall(b'{"Communication":"FRC_Connect"}\r\n')
             port = json.loads(first.recv(4096))["PortNumber"]
@@ -251,8 +276,10 @@ def test_eight_one_metre_instructions_keep_status_replies_flowing(controller):
             next_ids.append(client.next_reply("FRC_GetStatus")["NextSequenceID"])
             reply_times.append(time.perf_counter() - started)
             time.sleep(0.01)
-        print(f"\nFRC_GetStatus under 8 x 1 m instructions: median {np.median(reply_times) * 1000:.2f} ms, "
-              f"max {max(reply_times) * 1000:.2f} ms")
+        print(
+            f"\nFRC_GetStatus under 8 x 1 m instructions: median {np.median(reply_times) * 1000:.2f} ms, "
+            f"max {max(reply_times) * 1000:.2f} ms"
+        )
         assert next_ids[-1] == 9  # all 8 accepted
         assert max(reply_times) < RmiLink().silence_limit_s  # never long enough to look like a lost link
     finally:

@@ -59,10 +59,13 @@ def test_every_solution_reaches_the_pose(arm):
         np.testing.assert_allclose(arm.world_from_tool(joints), matrix_from_pose(pose), atol=1e-6)
 
 
-@pytest.mark.parametrize("pose", [
-    [2500.0, 0.0, 500.0, 180.0, 0.0, 0.0],   # beyond the ~1.4 m reach
-    [0.0, 0.0, 3000.0, 0.0, 0.0, 0.0],
-])
+@pytest.mark.parametrize(
+    "pose",
+    [
+        [2500.0, 0.0, 500.0, 180.0, 0.0, 0.0],  # beyond the ~1.4 m reach
+        [0.0, 0.0, 3000.0, 0.0, 0.0, 0.0],
+    ],
+)
 def test_unreachable_poses_raise(arm, pose):
     assert not arm.is_reachable(pose)
     with pytest.raises(UnreachableError, match="outside the reach"):
@@ -71,8 +74,11 @@ def test_unreachable_poses_raise(arm, pose):
 
 def test_joint_limits_exclude_solutions():
     # J1 limited to +-10 deg: a target at 90 deg azimuth needs J1 = 90 (or -90 from behind).
-    narrow = ArmKinematics(limits=ARC_MATE_100IB_LIMITS.__class__(
-        [-10, -90, -170, -190, -140, -360], [10, 160, 170, 190, 140, 360], ARC_MATE_100IB_LIMITS.max_speed_deg_s))
+    narrow = ArmKinematics(
+        limits=ARC_MATE_100IB_LIMITS.__class__(
+            [-10, -90, -170, -190, -140, -360], [10, 160, 170, 190, 140, 360], ARC_MATE_100IB_LIMITS.max_speed_deg_s
+        )
+    )
     pose = ArmKinematics().forward([90, 0, 0, 0, -90, 0])
     with pytest.raises(UnreachableError):
         narrow.inverse(pose)
@@ -92,9 +98,15 @@ def test_bad_joint_input_is_named(arm):
 
 def test_link_segments_at_zero():
     segments = link_segments(np.zeros(6))
-    expected = [([0, 0, 0], [0, 0, 450]), ([0, 0, 450], [150, 0, 450]), ([150, 0, 450], [150, 0, 1050]),
-                ([150, 0, 1050], [150, 0, 1150]), ([150, 0, 1150], [765, 0, 1150]),
-                ([765, 0, 1150], [865, 0, 1150]), ([865, 0, 1150], [965, 0, 1150])]
+    expected = [
+        ([0, 0, 0], [0, 0, 450]),
+        ([0, 0, 450], [150, 0, 450]),
+        ([150, 0, 450], [150, 0, 1050]),
+        ([150, 0, 1050], [150, 0, 1150]),
+        ([150, 0, 1150], [765, 0, 1150]),
+        ([765, 0, 1150], [865, 0, 1150]),
+        ([865, 0, 1150], [965, 0, 1150]),
+    ]
     assert len(segments) == len(expected)
     for (p0, p1, radius), (e0, e1) in zip(segments, expected):
         np.testing.assert_allclose(p0, e0, atol=1e-9)

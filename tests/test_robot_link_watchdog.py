@@ -17,7 +17,6 @@ import time
 from pathlib import Path
 
 import pytest
-
 from conftest import wait_for
 
 from assys.robot import AssysLink, CommandRejectedError, EventKind, LinkLostError, RmiLink, RobotLink, RobotState
@@ -41,8 +40,13 @@ def controller():
 def make_link(kind: str, vc: VirtualController, timeout_s: float, **options) -> RobotLink:
     if kind == "assys":
         return AssysLink(port=vc.ports["assys"], timeout_s=timeout_s, **options)
-    return RmiLink(port=vc.ports["rmi"], regular_program=DEFAULT_REGULAR_PROGRAM, regular_speed_mm_s=SPEED,
-                   timeout_s=timeout_s, **options)
+    return RmiLink(
+        port=vc.ports["rmi"],
+        regular_program=DEFAULT_REGULAR_PROGRAM,
+        regular_speed_mm_s=SPEED,
+        timeout_s=timeout_s,
+        **options,
+    )
 
 
 def link_lost(link: RobotLink, timeout_s: float = 8.0):
@@ -171,9 +175,12 @@ def _cell_file(tmp_path, protocol: str, port: int, timeout_s: float) -> Path:
     from assys.sim import default_rig
 
     text = EXAMPLE.read_text().replace('password_env = "ASSYS_CAMERA_PASSWORD"', 'password = "pass"')
-    for old, new in (('protocol = "assys"', f'protocol = "{protocol}"'), ('host = "192.168.0.10"', 'host = "127.0.0.1"'),
-                     ("port = 6000", f"port = {port}"), ("timeout_s = 2.0\n# The regular program",
-                                                         f"timeout_s = {timeout_s}\n# The regular program")):
+    for old, new in (
+        ('protocol = "assys"', f'protocol = "{protocol}"'),
+        ('host = "192.168.0.10"', 'host = "127.0.0.1"'),
+        ("port = 6000", f"port = {port}"),
+        ("timeout_s = 2.0\n# The regular program", f"timeout_s = {timeout_s}\n# The regular program"),
+    ):
         assert text.count(old) == 1, old
         text = text.replace(old, new)
     path = tmp_path / "cell.toml"

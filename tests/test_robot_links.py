@@ -4,7 +4,6 @@ import time
 
 import numpy as np
 import pytest
-
 from conftest import wait_for
 
 from assys.robot import AssysLink, CommandRejectedError, EventKind, LinkLostError, RmiLink, RobotState
@@ -18,8 +17,14 @@ TICK = 0.008
 
 @pytest.fixture
 def controller():
-    vc = VirtualController(regular_speed_mm_s=SPEED, heartbeat_timeout_s=0.5, accel_mm_s2=ACCEL,
-                           hold_decel_mm_s2=DECEL, tick_s=TICK, faults=FaultInjection())
+    vc = VirtualController(
+        regular_speed_mm_s=SPEED,
+        heartbeat_timeout_s=0.5,
+        accel_mm_s2=ACCEL,
+        hold_decel_mm_s2=DECEL,
+        tick_s=TICK,
+        faults=FaultInjection(),
+    )
     vc.start()
     yield vc
     vc.stop()
@@ -28,8 +33,13 @@ def controller():
 def make_link(kind, vc):
     if kind == "assys":
         return AssysLink(port=vc.ports["assys"], timeout_s=1.0)
-    return RmiLink(port=vc.ports["rmi"], regular_program=DEFAULT_REGULAR_PROGRAM, regular_speed_mm_s=SPEED,
-                   timeout_s=1.0, heartbeat_s=0.05)
+    return RmiLink(
+        port=vc.ports["rmi"],
+        regular_program=DEFAULT_REGULAR_PROGRAM,
+        regular_speed_mm_s=SPEED,
+        timeout_s=1.0,
+        heartbeat_s=0.05,
+    )
 
 
 def next_event(link, kind, timeout_s=5.0):
@@ -69,9 +79,11 @@ def test_hold_while_moving_stops_at_the_braking_distance(controller, kind):
         assert controller.speed_mm_s == 0.0
         np.testing.assert_allclose(stopped_at, controller.tcp_pose(), atol=1e-3)
         distance = np.linalg.norm(stopped_at[:3] - before[:3])
-        braking = SPEED ** 2 / (2 * DECEL)  # 36 mm
-        print(f"\n{kind}: hold from {SPEED} mm/s stopped in {stop_time * 1000:.1f} ms over {distance:.1f} mm "
-              f"(ideal {SPEED / DECEL * 1000:.0f} ms, {braking:.1f} mm)")
+        braking = SPEED**2 / (2 * DECEL)  # 36 mm
+        print(
+            f"\n{kind}: hold from {SPEED} mm/s stopped in {stop_time * 1000:.1f} ms over {distance:.1f} mm "
+            f"(ideal {SPEED / DECEL * 1000:.0f} ms, {braking:.1f} mm)"
+        )
         # Latency adds at most a few ticks of full-speed travel; discretisation removes < 1 tick.
         assert braking - SPEED * TICK <= distance <= braking + 4 * SPEED * TICK
         time.sleep(0.1)
@@ -119,12 +131,15 @@ def test_path_needs_a_hold_first(controller, kind):
         assert info.value.code == "STATE"
 
 
-@pytest.mark.parametrize("kind, pose, code", [
-    ("assys", [800.0, 0.0, -50.0, 180.0, 0.0, 0.0], "RANGE"),     # below the table plane
-    ("assys", [1400.0, 1400.0, 1700.0, 0.0, 0.0, 0.0], "REACH"),  # inside the box, out of reach
-    ("rmi", [800.0, 0.0, -50.0, 180.0, 0.0, 0.0], "RMIT-036"),    # RMIT-036 invalid destination position
-    ("rmi", [1400.0, 1400.0, 1700.0, 0.0, 0.0, 0.0], "RMIT-036"),
-])
+@pytest.mark.parametrize(
+    "kind, pose, code",
+    [
+        ("assys", [800.0, 0.0, -50.0, 180.0, 0.0, 0.0], "RANGE"),  # below the table plane
+        ("assys", [1400.0, 1400.0, 1700.0, 0.0, 0.0, 0.0], "REACH"),  # inside the box, out of reach
+        ("rmi", [800.0, 0.0, -50.0, 180.0, 0.0, 0.0], "RMIT-036"),  # RMIT-036 invalid destination position
+        ("rmi", [1400.0, 1400.0, 1700.0, 0.0, 0.0, 0.0], "RMIT-036"),
+    ],
+)
 def test_targets_outside_workspace_or_reach_are_rejected(controller, kind, pose, code):
     with make_link(kind, controller) as link:
         held = link.hold()
@@ -220,8 +235,9 @@ def test_dropped_link_is_lost_on_the_pc_and_held_on_the_controller(controller, k
     link.close()
 
 
-@pytest.mark.parametrize("kind, garbage", [("assys", b"\x00\xffgarbage \x07!!\n"),
-                                           ("rmi", b"\x00\xffgarbage \x07!!\r\n")])
+@pytest.mark.parametrize(
+    "kind, garbage", [("assys", b"\x00\xffgarbage \x07!!\n"), ("rmi", b"\x00\xffgarbage \x07!!\r\n")]
+)
 def test_unsolicited_garbage_is_a_protocol_fault_not_a_lost_link(controller, kind, garbage):
     with make_link(kind, controller) as link:
         controller.send_garbage(garbage)

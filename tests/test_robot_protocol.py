@@ -8,8 +8,17 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from assys.robot import protocol as p
-from assys.robot.rmi_protocol import (RMI_ERROR_BASE, RmiProtocolError, decode_packet, encode_packet, joints_from_angles,
-                             pose_from_position, position_from_pose, rmi_error_id, rmi_error_name)
+from assys.robot.rmi_protocol import (
+    RMI_ERROR_BASE,
+    RmiProtocolError,
+    decode_packet,
+    encode_packet,
+    joints_from_angles,
+    pose_from_position,
+    position_from_pose,
+    rmi_error_id,
+    rmi_error_name,
+)
 
 FAST = settings(max_examples=200, deadline=None)
 
@@ -25,23 +34,42 @@ def test_format_and_parse_a_point_line():
     np.testing.assert_allclose(pose, [800.0, -12.346, 400.0, 180.0, 0.0, -90.5])
 
 
-@pytest.mark.parametrize("line, code", [
-    (b"", "SYNTAX"), (b"x PING", "SYNTAX"), (b"0 PING", "SYNTAX"), (b"123456789 PING", "SYNTAX"),
-    (b"5  PING", "SYNTAX"), (b"5 ping", "SYNTAX"), (b"5", "SYNTAX"), (b"5 PI\x00NG", "SYNTAX"),
-    (b"5 PING ", "SYNTAX"), (b"5 " + b"A" * 200, "TOOLONG"),
-])
+@pytest.mark.parametrize(
+    "line, code",
+    [
+        (b"", "SYNTAX"),
+        (b"x PING", "SYNTAX"),
+        (b"0 PING", "SYNTAX"),
+        (b"123456789 PING", "SYNTAX"),
+        (b"5  PING", "SYNTAX"),
+        (b"5 ping", "SYNTAX"),
+        (b"5", "SYNTAX"),
+        (b"5 PI\x00NG", "SYNTAX"),
+        (b"5 PING ", "SYNTAX"),
+        (b"5 " + b"A" * 200, "TOOLONG"),
+    ],
+)
 def test_bad_lines_get_their_code(line, code):
     with pytest.raises(p.ProtocolError) as info:
         p.parse_line(line)
     assert info.value.code == code
 
 
-@pytest.mark.parametrize("line, code", [
-    (b"3 JUMP", "UNKNOWN"), (b"3 PING 1", "ARGS"), (b"3 PATH 10", "ARGS"),
-    (b"3 PATH 10 1.5", "NUMBER"), (b"3 PATH 0 100000", "NUMBER"), (b"3 PT 1 1 2 3 4 5 x", "NUMBER"),
-    (b"3 PT 1 1 2 3 400000 5 6", "NUMBER"), (b"3 PT 1 99999999999 2 3 4 5 6", "NUMBER"),
-    (b"3 HELLO ASSYS 2", "VERSION"), (b"3 HELLO KAREL 1", "VERSION"),
-])
+@pytest.mark.parametrize(
+    "line, code",
+    [
+        (b"3 JUMP", "UNKNOWN"),
+        (b"3 PING 1", "ARGS"),
+        (b"3 PATH 10", "ARGS"),
+        (b"3 PATH 10 1.5", "NUMBER"),
+        (b"3 PATH 0 100000", "NUMBER"),
+        (b"3 PT 1 1 2 3 4 5 x", "NUMBER"),
+        (b"3 PT 1 1 2 3 400000 5 6", "NUMBER"),
+        (b"3 PT 1 99999999999 2 3 4 5 6", "NUMBER"),
+        (b"3 HELLO ASSYS 2", "VERSION"),
+        (b"3 HELLO KAREL 1", "VERSION"),
+    ],
+)
 def test_bad_requests_get_their_code_and_seq(line, code):
     with pytest.raises(p.ProtocolError) as info:
         p.parse_request(p.parse_line(line))
@@ -93,8 +121,11 @@ fields = st.text(alphabet=st.characters(min_codepoint=0x21, max_codepoint=0x7E),
 
 
 @FAST
-@given(st.integers(1, p.MAX_SEQ), st.text(alphabet="ABCDEFGHIJKLMNOPQRSTUVWXYZ", min_size=1, max_size=8),
-       st.lists(fields, max_size=8))
+@given(
+    st.integers(1, p.MAX_SEQ),
+    st.text(alphabet="ABCDEFGHIJKLMNOPQRSTUVWXYZ", min_size=1, max_size=8),
+    st.lists(fields, max_size=8),
+)
 def test_format_parse_round_trip(seq, verb, values):
     line = p.format_line(seq, verb, *values)
     assert line.endswith(b"\n")
@@ -123,20 +154,25 @@ def test_parse_fixed_only_raises_protocol_errors(token):
 
 
 @FAST
-@given(st.lists(st.binary(min_size=0, max_size=40).filter(lambda b: b"\n" not in b), min_size=1, max_size=12),
-       st.lists(st.integers(1, 30), min_size=1, max_size=40))
+@given(
+    st.lists(st.binary(min_size=0, max_size=40).filter(lambda b: b"\n" not in b), min_size=1, max_size=12),
+    st.lists(st.integers(1, 30), min_size=1, max_size=40),
+)
 def test_framer_is_independent_of_segmentation(lines, cuts):
     stream = b"".join(line + b"\n" for line in lines)
     whole = p.LineFramer(24).feed(stream)
     framer, pieces, position, i = p.LineFramer(24), [], 0, 0
     while position < len(stream):
         size = cuts[i % len(cuts)]
-        pieces.extend(framer.feed(stream[position:position + size]))
+        pieces.extend(framer.feed(stream[position : position + size]))
         position, i = position + size, i + 1
-    assert [x if isinstance(x, bytes) else x.code for x in pieces] == \
-           [x if isinstance(x, bytes) else x.code for x in whole]
+    assert [x if isinstance(x, bytes) else x.code for x in pieces] == [
+        x if isinstance(x, bytes) else x.code for x in whole
+    ]
+
     def body(line):
         return line[:-1] if line.endswith(b"\r") else line
+
     assert [x for x in whole if isinstance(x, bytes)] == [line for line in lines if len(body(line)) <= 24]
 
 
@@ -154,14 +190,27 @@ def test_framer_bounds_memory_and_never_raises(data):
 # ---------------------------------------------------------------- RMI codec
 # ErrorIDs as FANUC's own RMI client names them (kErrorCodes in FANUC-CORPORATION/fanuc_driver,
 # fanuc_libs/rmi/src/rmi.cpp), typed in by hand from that table.
-@pytest.mark.parametrize("name, error_id", [
-    ("INVALID_UTOOL", 2556930), ("INVALID_UFRAME", 2556931), ("NOT_INITIALIZED", 2556937),
-    ("UNKNOWN_COMMAND", 2556941), ("INVALID_PACKET", 2556941), ("INVALID_STATE", 2556943),
-    ("UNKNOWN_INSTRUCTION", 2556948), ("INVALID_VALUE", 2556949), ("INVALID_POSITION", 2556951),
-    ("HOLD_STATE", 2556952), ("QUEUE_FULL", 2556956), ("INVALID_SEQUENCE", 2556957),
-    ("INVALID_SPEED_TYPE", 2556958), ("INVALID_SPEED", 2556959), ("INVALID_TERM_TYPE", 2556960),
-    ("UNREACHABLE", 2556964),
-])
+@pytest.mark.parametrize(
+    "name, error_id",
+    [
+        ("INVALID_UTOOL", 2556930),
+        ("INVALID_UFRAME", 2556931),
+        ("NOT_INITIALIZED", 2556937),
+        ("UNKNOWN_COMMAND", 2556941),
+        ("INVALID_PACKET", 2556941),
+        ("INVALID_STATE", 2556943),
+        ("UNKNOWN_INSTRUCTION", 2556948),
+        ("INVALID_VALUE", 2556949),
+        ("INVALID_POSITION", 2556951),
+        ("HOLD_STATE", 2556952),
+        ("QUEUE_FULL", 2556956),
+        ("INVALID_SEQUENCE", 2556957),
+        ("INVALID_SPEED_TYPE", 2556958),
+        ("INVALID_SPEED", 2556959),
+        ("INVALID_TERM_TYPE", 2556960),
+        ("UNREACHABLE", 2556964),
+    ],
+)
 def test_rmi_error_ids_follow_fanucs_table(name, error_id):
     assert RMI_ERROR_BASE == 2556928
     assert rmi_error_id(name) == error_id
@@ -180,8 +229,20 @@ def test_rmi_packets_accept_any_json_spacing():
     assert encode_packet({"Communication": "FRC_Connect"}) == b'{"Communication":"FRC_Connect"}\r\n'
 
 
-@pytest.mark.parametrize("data", [b"", b"[]", b"{}", b"{bad", b'{"Command": 5}', b'{"Command":"A","Instruction":"B"}',
-                                  b'{"Command":"X","V":NaN}', b"\xff\xfe", b"1" * 5000])
+@pytest.mark.parametrize(
+    "data",
+    [
+        b"",
+        b"[]",
+        b"{}",
+        b"{bad",
+        b'{"Command": 5}',
+        b'{"Command":"A","Instruction":"B"}',
+        b'{"Command":"X","V":NaN}',
+        b"\xff\xfe",
+        b"1" * 5000,
+    ],
+)
 def test_rmi_malformed_packets_are_invalid(data):
     with pytest.raises(RmiProtocolError) as info:
         decode_packet(data)
@@ -209,15 +270,24 @@ def test_rmi_decode_only_raises_rmi_errors(data):
     assert isinstance(packet, dict)
 
 
-json_values = st.recursive(st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.text(max_size=8),
-                           lambda children: st.lists(children, max_size=3) | st.dictionaries(st.text(max_size=5), children, max_size=3),
-                           max_leaves=8)
+json_values = st.recursive(
+    st.none() | st.booleans() | st.integers(-(10**6), 10**6) | st.text(max_size=8),
+    lambda children: st.lists(children, max_size=3) | st.dictionaries(st.text(max_size=5), children, max_size=3),
+    max_leaves=8,
+)
 
 
 @FAST
-@given(st.sampled_from(["Communication", "Command", "Instruction"]), st.text(max_size=20),
-       st.dictionaries(st.text(min_size=1, max_size=8).filter(lambda k: k not in ("Communication", "Command", "Instruction")),
-                       json_values, max_size=5), st.sampled_from([None, 0, 2]))
+@given(
+    st.sampled_from(["Communication", "Command", "Instruction"]),
+    st.text(max_size=20),
+    st.dictionaries(
+        st.text(min_size=1, max_size=8).filter(lambda k: k not in ("Communication", "Command", "Instruction")),
+        json_values,
+        max_size=5,
+    ),
+    st.sampled_from([None, 0, 2]),
+)
 def test_rmi_round_trip_with_any_spacing(category, name, extra, indent):
     packet = {category: name, **extra}
     text = json.dumps(packet, indent=indent).replace("\n", " ").encode()
@@ -226,8 +296,13 @@ def test_rmi_round_trip_with_any_spacing(category, name, extra, indent):
 
 
 @FAST
-@given(st.dictionaries(st.sampled_from(list("XYZWPR") + ["Ext1"]),
-                       st.one_of(st.floats(allow_nan=True), st.integers(), st.text(max_size=3), st.none()), max_size=7))
+@given(
+    st.dictionaries(
+        st.sampled_from(list("XYZWPR") + ["Ext1"]),
+        st.one_of(st.floats(allow_nan=True), st.integers(), st.text(max_size=3), st.none()),
+        max_size=7,
+    )
+)
 def test_pose_from_position_only_raises_rmi_errors(position):
     try:
         pose = pose_from_position(position)
@@ -252,14 +327,26 @@ def test_assys_client_handler_survives_any_line(data):
         parsed = False
     assert valid == parsed  # only a complete, valid line feeds the silence watchdog
     while not link.events.empty():
-        assert link.events.get().kind in (EventKind.FAULT, EventKind.HELD, EventKind.WAYPOINT_REACHED,
-                                          EventKind.PATH_DONE)
+        assert link.events.get().kind in (
+            EventKind.FAULT,
+            EventKind.HELD,
+            EventKind.WAYPOINT_REACHED,
+            EventKind.PATH_DONE,
+        )
 
 
 @FAST
-@given(st.dictionaries(st.sampled_from(["SequenceID", "ErrorID", "Extra"]), json_values, max_size=3),
-       st.sampled_from([("Instruction", "FRC_LinearMotion"), ("Communication", "FRC_SystemFault"),
-                        ("Command", "FRC_GetStatus"), ("Command", "Unknown")]))
+@given(
+    st.dictionaries(st.sampled_from(["SequenceID", "ErrorID", "Extra"]), json_values, max_size=3),
+    st.sampled_from(
+        [
+            ("Instruction", "FRC_LinearMotion"),
+            ("Communication", "FRC_SystemFault"),
+            ("Command", "FRC_GetStatus"),
+            ("Command", "Unknown"),
+        ]
+    ),
+)
 def test_rmi_client_dispatch_survives_any_packet(fields, kind):
     from assys.robot import RmiLink
 

@@ -6,7 +6,6 @@ import time
 
 import numpy as np
 import pytest
-
 from conftest import wait_for
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -92,16 +91,19 @@ def test_coalesced_lines_are_answered_in_order(raw):
     assert [int(r[0]) for r in replies] == sorted(int(r[0]) for r in replies)  # controller seq increases
 
 
-@pytest.mark.parametrize("line, expected", [
-    (b"2 " + b"X" * 500 + b"\n", ["ERR", "0", "TOOLONG"]),
-    (b"2 PATH 3 fast\n", ["ERR", "2", "NUMBER"]),
-    (b"2 JUMP\n", ["ERR", "2", "UNKNOWN"]),
-    (b"2 PT 1 2\n", ["ERR", "2", "ARGS"]),
-    (b"\x00\xff\xfe\n", ["ERR", "0", "SYNTAX"]),
-    (b"7 PING\n", ["ERR", "7", "SEQ"]),
-    (b"2 PT 1 800000 0 400000 180000 0 0\n", ["ERR", "2", "STATE"]),
-    (b"2 HELLO ASSYS 1\n", ["ERR", "2", "STATE"]),
-])
+@pytest.mark.parametrize(
+    "line, expected",
+    [
+        (b"2 " + b"X" * 500 + b"\n", ["ERR", "0", "TOOLONG"]),
+        (b"2 PATH 3 fast\n", ["ERR", "2", "NUMBER"]),
+        (b"2 JUMP\n", ["ERR", "2", "UNKNOWN"]),
+        (b"2 PT 1 2\n", ["ERR", "2", "ARGS"]),
+        (b"\x00\xff\xfe\n", ["ERR", "0", "SYNTAX"]),
+        (b"7 PING\n", ["ERR", "7", "SEQ"]),
+        (b"2 PT 1 800000 0 400000 180000 0 0\n", ["ERR", "2", "STATE"]),
+        (b"2 HELLO ASSYS 1\n", ["ERR", "2", "STATE"]),
+    ],
+)
 def test_bad_lines_get_a_defined_error_and_the_session_survives(raw, line, expected):
     raw.send(line)
     assert raw.reply()[1:4] == expected
@@ -185,11 +187,26 @@ def rmi():
 
 
 def linear(seq, pose, speed=800, term="FINE", name="FRC_LinearMotion"):
-    return {"Instruction": name, "SequenceID": seq,
-            "Configuration": {"UToolNumber": 1, "UFrameNumber": 0, "Front": 1, "Up": 1, "Left": 0, "Flip": 0,
-                              "Turn4": 0, "Turn5": 0, "Turn6": 0},
-            "Position": dict(zip("XYZWPR", pose)), "SpeedType": "mmSec", "Speed": speed, "TermType": term,
-            "TermValue": 0}
+    return {
+        "Instruction": name,
+        "SequenceID": seq,
+        "Configuration": {
+            "UToolNumber": 1,
+            "UFrameNumber": 0,
+            "Front": 1,
+            "Up": 1,
+            "Left": 0,
+            "Flip": 0,
+            "Turn4": 0,
+            "Turn5": 0,
+            "Turn6": 0,
+        },
+        "Position": dict(zip("XYZWPR", pose)),
+        "SpeedType": "mmSec",
+        "Speed": speed,
+        "TermType": term,
+        "TermValue": 0,
+    }
 
 
 def test_rmi_unknown_and_malformed_packets(rmi):
@@ -198,8 +215,11 @@ def test_rmi_unknown_and_malformed_packets(rmi):
     assert client.ask(b"{not json") == {"Command": "Unknown", "ErrorID": 2556941}
     assert client.ask(linear(1, [800, 0, 400, 180, 0, 0]))["ErrorID"] == 2556937  # RMIT-009 RMI not running
     client.ask({"Command": "FRC_Initialize"})
-    assert client.ask({"Instruction": "FRC_Dance", "SequenceID": 1}) == {"Command": "Unknown", "ErrorID": 2556948,
-                                                                        "SequenceID": 1}  # RMIT-020
+    assert client.ask({"Instruction": "FRC_Dance", "SequenceID": 1}) == {
+        "Command": "Unknown",
+        "ErrorID": 2556948,
+        "SequenceID": 1,
+    }  # RMIT-020
     client.ask({"Command": "FRC_Initialize"})
     bad_speed_type = linear(1, [800, 0, 400, 180, 0, 0])
     bad_speed_type["SpeedType"] = "Percent"
@@ -355,20 +375,49 @@ def test_rmi_silence_sends_terminate_and_holds():
 
 
 # ------------------------------------------------------------------ RMI packet handler, property-based
-_json_leaf = st.none() | st.booleans() | st.integers(-10, 10**7) | st.floats(allow_nan=False, allow_infinity=False) \
+_json_leaf = (
+    st.none()
+    | st.booleans()
+    | st.integers(-10, 10**7)
+    | st.floats(allow_nan=False, allow_infinity=False)
     | st.text(max_size=12)
-_rmi_names = st.sampled_from(["FRC_Initialize", "FRC_GetStatus", "FRC_ReadCartesianPosition", "FRC_ReadJointAngles",
-                              "FRC_GetUFrameUTool", "FRC_SetUFrameUTool", "FRC_ReadError", "FRC_Pause",
-                              "FRC_Continue", "FRC_Abort", "FRC_Reset", "FRC_LinearMotion", "FRC_LinearRelative",
-                              "FRC_JointMotion", "FRC_Connect", "FRC_Disconnect", "FRC_Dance"])
+)
+_rmi_names = st.sampled_from(
+    [
+        "FRC_Initialize",
+        "FRC_GetStatus",
+        "FRC_ReadCartesianPosition",
+        "FRC_ReadJointAngles",
+        "FRC_GetUFrameUTool",
+        "FRC_SetUFrameUTool",
+        "FRC_ReadError",
+        "FRC_Pause",
+        "FRC_Continue",
+        "FRC_Abort",
+        "FRC_Reset",
+        "FRC_LinearMotion",
+        "FRC_LinearRelative",
+        "FRC_JointMotion",
+        "FRC_Connect",
+        "FRC_Disconnect",
+        "FRC_Dance",
+    ]
+)
 _position = st.fixed_dictionaries({k: st.floats(-2000, 2000) for k in "XYZWPR"}) | st.dictionaries(
-    st.sampled_from(list("XYZWPR")), _json_leaf, max_size=6)
+    st.sampled_from(list("XYZWPR")), _json_leaf, max_size=6
+)
 _rmi_packets = st.fixed_dictionaries(
     {"Instruction": _rmi_names},
-    optional={"SequenceID": st.integers(-2, 12) | _json_leaf, "Position": _position,
-              "SpeedType": st.sampled_from(["mmSec", "Percent", "InchMin"]) | _json_leaf,
-              "Speed": st.integers(-5, 3000) | _json_leaf, "TermType": st.sampled_from(["FINE", "CNT", "X"]),
-              "UFrameNumber": st.integers(-1, 12) | _json_leaf, "UToolNumber": st.integers(-1, 12) | _json_leaf})
+    optional={
+        "SequenceID": st.integers(-2, 12) | _json_leaf,
+        "Position": _position,
+        "SpeedType": st.sampled_from(["mmSec", "Percent", "InchMin"]) | _json_leaf,
+        "Speed": st.integers(-5, 3000) | _json_leaf,
+        "TermType": st.sampled_from(["FINE", "CNT", "X"]),
+        "UFrameNumber": st.integers(-1, 12) | _json_leaf,
+        "UToolNumber": st.integers(-1, 12) | _json_leaf,
+    },
+)
 
 
 def _as_category(packet, category):
@@ -380,7 +429,8 @@ def _as_category(packet, category):
 _rmi_lines = st.one_of(
     st.binary(max_size=300),
     st.tuples(_rmi_packets, st.sampled_from(["Communication", "Command", "Instruction"])).map(
-        lambda pc: json.dumps(_as_category(*pc)).encode()),
+        lambda pc: json.dumps(_as_category(*pc)).encode()
+    ),
 )
 
 
@@ -394,6 +444,7 @@ def bare_vc():
 @given(st.lists(_rmi_lines, min_size=1, max_size=6))
 def test_rmi_packet_handler_answers_everything_and_never_raises(bare_vc, lines):
     from assys.sim.virtual_controller import _Session
+
     rmi = bare_vc.rmi
     ours, theirs = socket.socketpair()
     theirs.setblocking(False)

@@ -89,7 +89,9 @@ def test_visible_top_corners_sit_on_the_top_face_outline(rig):
         img = renderer.render(scene, i).astype(float)
         mask = (np.abs(img - top_colour).max(axis=2) < 6).astype(np.uint8)
         top = scene.obstacle.top_corners()
-        outline = np.vstack([rig[i].project(np.linspace(top[k], top[(k + 1) % 4], 40, endpoint=False)) for k in range(4)])
+        outline = np.vstack(
+            [rig[i].project(np.linspace(top[k], top[(k + 1) % 4], 40, endpoint=False)) for k in range(4)]
+        )
         truth = np.zeros_like(mask)
         cv2.fillPoly(truth, [np.round(outline * 16).astype(np.int32)], 1, cv2.LINE_8, shift=4)
         assert gt.top_visible[i].all()  # from above, the top face is always in view
@@ -123,7 +125,9 @@ def test_occluder_hides_exactly_the_chosen_corner(rig):
         pixel = img[v, u].astype(float)
         colour = np.array(scene.occluders[0].color_bgr, float)
         shade = pixel @ colour / (colour @ colour)  # the occluder's colour under some face shading
-        assert 0.3 < shade < 1.2  # face shading times a light gain of up to 1.15 and np.abs(pixel - shade * colour).max() < 8
+        assert (
+            0.3 < shade < 1.2
+        )  # face shading times a light gain of up to 1.15 and np.abs(pixel - shade * colour).max() < 8
 
 
 def test_arm_capsule_occludes(rig):

@@ -41,8 +41,9 @@ def _ncc(a: np.ndarray, b: np.ndarray) -> float:
 @pytest.mark.parametrize("kind", ["tiles", "stone"])
 def test_cast_shadow_darkens_the_floor_keeping_texture_and_chroma(clean, kind):
     lamp = Lighting((Light((1900.0, -1100.0, 2800.0)),), ambient=0.8)
-    scene = CellScene(obstacles=(table(800, 250, 20.0, material=flat((150, 160, 170))),), lighting=lamp,
-                      floor=Floor(kind))
+    scene = CellScene(
+        obstacles=(table(800, 250, 20.0, material=flat((150, 160, 170))),), lighting=lamp, floor=Floor(kind)
+    )
     for i in range(3):
         img = clean.render(scene, i).astype(np.float64)
         empty = clean.render(scene.background(), i).astype(np.float64)
@@ -83,8 +84,12 @@ def test_shadows_of_things_outside_the_cell_fall_inside_without_occupying_it(cle
     scene = CellScene(outside=(outside,), lighting=Lighting((Light((3300.0, 200.0, 3000.0)),), 1.0))
     truth = clean.view_truth(scene, 0)
     g = clean._geometry(0)
-    inside = ((g.hits[..., 0] > WORKSPACE_MIN_MM[0]) & (g.hits[..., 0] < WORKSPACE_MAX_MM[0])
-              & (g.hits[..., 1] > WORKSPACE_MIN_MM[1]) & (g.hits[..., 1] < WORKSPACE_MAX_MM[1]))
+    inside = (
+        (g.hits[..., 0] > WORKSPACE_MIN_MM[0])
+        & (g.hits[..., 0] < WORKSPACE_MAX_MM[0])
+        & (g.hits[..., 1] > WORKSPACE_MIN_MM[1])
+        & (g.hits[..., 1] < WORKSPACE_MAX_MM[1])
+    )
     assert (truth.shadow & inside).sum() > 3000
     assert not truth.obstacle.any()
     grid = occupancy_truth(scene, WORKSPACE_MIN_MM, (60, 80, 60), 20.0)
@@ -95,8 +100,12 @@ def test_solid_in_the_shadow_of_another_is_darker(clean):
     """A tall pole between the lamp and a box throws its shadow across the box's top."""
     lamp = Lighting((Light((1900.0, 0.0, 2800.0)),), ambient=0.8)
     box = Box.on_floor(800, 0, (300, 300, 300), 0.0)
-    shaded = CellScene(obstacle=box, obstacle_material=flat((200, 200, 200)), lighting=lamp,
-                       obstacles=(cylinder_obstacle(1200, 0, 70, 1500, flat((90, 90, 90))),))
+    shaded = CellScene(
+        obstacle=box,
+        obstacle_material=flat((200, 200, 200)),
+        lighting=lamp,
+        obstacles=(cylinder_obstacle(1200, 0, 70, 1500, flat((90, 90, 90))),),
+    )
     free = replace(shaded, obstacles=())
     for i in range(3):
         both = (clean.view_truth(shaded, i).object_index == 0) & (clean.view_truth(free, i).object_index == 0)
@@ -114,11 +123,15 @@ def test_floor_grey_is_the_floors_mean_colour(clean):
     lamp = Lighting((Light((900.0, 0.0, 3000.0)),), 1.0)  # straight above: E = E_ref on a level face
     for kind in ("tiles", "stone", "light"):
         floor = Floor(kind)
-        scene = CellScene(obstacle=Box.on_floor(900, 0, (300, 300, 3.0), 0.0), obstacle_material=flat(FLOOR_GREY),
-                          floor=floor, lighting=lamp)
+        scene = CellScene(
+            obstacle=Box.on_floor(900, 0, (300, 300, 3.0), 0.0),
+            obstacle_material=flat(FLOOR_GREY),
+            floor=floor,
+            lighting=lamp,
+        )
         img = clean.render(scene, 0).astype(float)
         centre = np.round(clean.cameras[0].project([[900.0, 0.0, 3.0]])[0]).astype(int)
-        patch = img[centre[1] - 3:centre[1] + 4, centre[0] - 3:centre[0] + 4].reshape(-1, 3)
+        patch = img[centre[1] - 3 : centre[1] + 4, centre[0] - 3 : centre[0] + 4].reshape(-1, 3)
         np.testing.assert_allclose(patch.mean(axis=0), clean.floor_mean_bgr(floor), atol=1.0)
 
 
@@ -169,12 +182,17 @@ def test_exposure_field_is_smooth_and_applied_as_given(clean):
 
 
 def test_jitter_shifts_the_image_by_the_given_subpixel_amount(clean):
-    scene = CellScene(obstacle=Box.on_floor(900, 0, (300, 300, 400), 10.0), obstacle_material=flat((200, 200, 200)),
-                      floor=Floor("stone"))
+    scene = CellScene(
+        obstacle=Box.on_floor(900, 0, (300, 300, 400), 10.0),
+        obstacle_material=flat((200, 200, 200)),
+        floor=Floor("stone"),
+    )
     still = cv2.cvtColor(clean.render(scene, 0), cv2.COLOR_BGR2GRAY).astype(np.float64)
     win = cv2.createHanningWindow(still.shape[::-1], cv2.CV_64F)
     for du, dv in ((0.5, 0.0), (0.0, -0.5), (0.3, 0.35), (-0.25, 0.1)):
-        shaken = cv2.cvtColor(clean.render(replace(scene, jitter_px=(du, dv)), 0), cv2.COLOR_BGR2GRAY).astype(np.float64)
+        shaken = cv2.cvtColor(clean.render(replace(scene, jitter_px=(du, dv)), 0), cv2.COLOR_BGR2GRAY).astype(
+            np.float64
+        )
         (sx, sy), _ = cv2.phaseCorrelate(shaken, still, win)
         # the camera moved by (du, dv): the picture content moves by -(du, dv)
         assert np.hypot(sx - du, sy - dv) < 0.12, (sx, sy, du, dv)
@@ -200,8 +218,11 @@ def test_suites_are_seeded_and_as_specified():
         assert 300.0 <= cyl.z1_mm <= 1800.0 and cyl.z0_mm == 0.0
         lo, hi = piece.aabb()
         assert np.all(lo[:2] >= WORKSPACE_MIN_MM[:2]) and np.all(hi[:2] <= WORKSPACE_MAX_MM[:2])
-        colours.add(piece.materials[0].color_bgr if piece.materials[0].color_bgr == FLOOR_GREY
-                    else tuple(piece.materials[0].color_bgr))
+        colours.add(
+            piece.materials[0].color_bgr
+            if piece.materials[0].color_bgr == FLOOR_GREY
+            else tuple(piece.materials[0].color_bgr)
+        )
         assert s.lighting is not None and s.exposure is not None
         assert np.all(np.hypot(*np.asarray(s.jitter_px).T) <= 0.5)
     assert colours == {c if c == FLOOR_GREY else tuple(c) for c in TEST_PIECE_COLOURS.values()}
@@ -236,7 +257,7 @@ def test_named_box_materials_render_as_named(clean):
     looks = {}
     for name in BOX_MATERIAL_NAMES:
         img = clean.render(CellScene(obstacle=box, obstacle_material=box_material(name, box.size_mm)), 0)
-        looks[name] = img[centre[1] - 20:centre[1] + 21, centre[0] - 20:centre[0] + 21].astype(float)
+        looks[name] = img[centre[1] - 20 : centre[1] + 21, centre[0] - 20 : centre[0] + 21].astype(float)
     assert looks["dark"].mean() < 30 and looks["white"].mean() > 200
     b, g, r = looks["blue"].reshape(-1, 3).mean(axis=0)
     assert b > r + 60
@@ -309,8 +330,12 @@ def test_frames_of_one_cell_reuse_solid_shadows_without_visible_change(rig):
     """A renderer that drew other frames of the cell first (shadow visibility on solids kept)
     gives the picture a fresh renderer gives, but for a pixel band along shadow edges on solids."""
     lamp = Lighting((Light((1900.0, 0.0, 2800.0)),), ambient=0.8)
-    cell = CellScene(obstacle=Box.on_floor(800, 0, (300, 300, 300), 0.0), obstacle_material=flat((200, 200, 200)),
-                     obstacles=(cylinder_obstacle(1200, 0, 70, 1500, flat((90, 90, 90))),), lighting=lamp)
+    cell = CellScene(
+        obstacle=Box.on_floor(800, 0, (300, 300, 300), 0.0),
+        obstacle_material=flat((200, 200, 200)),
+        obstacles=(cylinder_obstacle(1200, 0, 70, 1500, flat((90, 90, 90))),),
+        lighting=lamp,
+    )
     rng = np.random.default_rng(3)
     first, second = with_frame_effects(cell, rng), with_frame_effects(cell, rng)
     warm = Renderer(rig.cameras, CLEAN, seed=1)

@@ -81,10 +81,10 @@ def test_occupancy_truth_has_the_solid_volumes():
     voxel = 10.0
     origin = np.array([300.0, -800.0, 0.0])
     grid = occupancy_truth(scene, origin, (120, 160, 100), voxel)
-    cyl = np.pi * 100 ** 2 * 600
+    cyl = np.pi * 100**2 * 600
     # L-shape: two 600x200 / 200x400 bars overlapping in a 200x200 square, 400 tall
     ell = (600 * 200 + 200 * 400 - 200 * 200) * 400
-    assert grid.sum() * voxel ** 3 == pytest.approx(cyl + ell, rel=0.02)
+    assert grid.sum() * voxel**3 == pytest.approx(cyl + ell, rel=0.02)
     # the voxel convention: centre = origin + (i + .5) * voxel
     i, j, k = ((np.array([900.0, 0.0, 300.0]) - origin) / voxel - 0.5).round().astype(int)
     assert grid[i, j, k] and not grid[i, j, 70]
@@ -134,9 +134,11 @@ def _mixed_scene():
     return CellScene(
         obstacle=Box.on_floor(950, 120, (300, 260, 400), 20.0),
         obstacle_material=cardboard_box(labels=(Label((50, 40), (90, 60), 10.0),)),
-        obstacles=(cylinder_obstacle(650, -350, 200, 900, flat(FLOOR_GREY)),
-                   l_shape(700, 300, 60.0, material=flat(DARK_BGR)),
-                   cylinder_obstacle(1250, -250, 70, 1500, flat(WHITE_BGR))),
+        obstacles=(
+            cylinder_obstacle(650, -350, 200, 900, flat(FLOOR_GREY)),
+            l_shape(700, 300, 60.0, material=flat(DARK_BGR)),
+            cylinder_obstacle(1250, -250, 70, 1500, flat(WHITE_BGR)),
+        ),
     )
 
 

@@ -26,7 +26,7 @@ def _cell_file(tmp_path, replacements=()):
 
 
 def test_broken_config_is_refused_with_the_key_named(tmp_path, capsys):
-    path = _cell_file(tmp_path, [("host = \"192.168.0.10\"", "host = 10")])
+    path = _cell_file(tmp_path, [('host = "192.168.0.10"', "host = 10")])
     assert main(["run", "--config", str(path)]) == 1
     err = capsys.readouterr().err
     assert "[robot] host: must be a non-empty string" in err and str(path) in err
@@ -45,15 +45,18 @@ def test_run_drives_the_cell_described_by_the_file(tmp_path, capsys):
     try:
         urls = ",\n".join(f'  "{u}"' for u in cell.urls)
         text_urls = EXAMPLE.read_text().split("urls = [")[1].split("]")[0]
-        path = _cell_file(tmp_path, [
-            (text_urls, "\n" + urls + ",\n"),
-            ('host = "192.168.0.10"', 'host = "127.0.0.1"'),
-            ("port = 6000", f"port = {cell.controller.ports['assys']}"),
-            ("frame_timeout_s = 0.075", "frame_timeout_s = 0.4"),
-            ("max_age_s = 0.2", "max_age_s = 0.4"),
-            ("sync_tolerance_s = 0.035", "sync_tolerance_s = 0.06"),
-            ('log = "assys-events.jsonl"', 'log = "events.jsonl"'),
-        ])
+        path = _cell_file(
+            tmp_path,
+            [
+                (text_urls, "\n" + urls + ",\n"),
+                ('host = "192.168.0.10"', 'host = "127.0.0.1"'),
+                ("port = 6000", f"port = {cell.controller.ports['assys']}"),
+                ("frame_timeout_s = 0.075", "frame_timeout_s = 0.4"),
+                ("max_age_s = 0.2", "max_age_s = 0.4"),
+                ("sync_tolerance_s = 0.035", "sync_tolerance_s = 0.06"),
+                ('log = "assys-events.jsonl"', 'log = "events.jsonl"'),
+            ],
+        )
         code = main(["run", "--config", str(path), "--duration", "4"])
     finally:
         cell.stop()

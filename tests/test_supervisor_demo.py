@@ -17,13 +17,14 @@ EXPECTED_START = ["STARTING", "MONITORING", "OBSTACLE", "RECONSTRUCT", "PLAN", "
 
 def test_demo_scenario_headless(tmp_path, capsys):
     summary_path = tmp_path / "summary.json"
-    code = main(["demo", "--headless", "--duration", "90", "--out", str(tmp_path / "demo"),
-                 "--summary", str(summary_path)])
+    code = main(
+        ["demo", "--headless", "--duration", "90", "--out", str(tmp_path / "demo"), "--summary", str(summary_path)]
+    )
     out = capsys.readouterr().out
     summary = json.loads(summary_path.read_text())
     assert code == 0, out[-3000:]
     states = summary["states"]
-    assert states[:len(EXPECTED_START)] == EXPECTED_START, states
+    assert states[: len(EXPECTED_START)] == EXPECTED_START, states
     # after the box is gone the regular program runs again, and the session ends cleanly
     assert states[-2:] == ["MONITORING", "STOPPED"], states
     assert "FAULT" not in states, summary["faults"]

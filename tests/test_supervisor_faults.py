@@ -15,13 +15,13 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import wait_for as conftest_wait_for
 
 from assys.app.config import ConfigWatcher, load_cell_config
 from assys.robot.link import RobotState
 from assys.sim.scenario import BoxScript, DemoCell
 from assys.sim.virtual_cameras import VirtualAxisCamera
 from assys.supervisor import State
-from conftest import wait_for as conftest_wait_for
 
 FPS = 10.0
 REACTIONS: dict = {}
@@ -62,15 +62,21 @@ class Running:
         action()
         assert wait_for(lambda: sup.state is State.FAULT, 5.0), f"{name}: no FAULT; {sup.snapshot()['reason']}"
         t_fault = sup.fault_at - t0
-        assert wait_for(lambda: vc.state in (RobotState.HELD, RobotState.IDLE) and vc.engine.standing, 5.0), \
+        assert wait_for(lambda: vc.state in (RobotState.HELD, RobotState.IDLE) and vc.engine.standing, 5.0), (
             f"{name}: robot not standing ({vc.state})"
+        )
         t_standing = time.monotonic() - t0
-        reaction = {"fault_ms": round(t_fault * 1e3, 1), "standing_ms": round(t_standing * 1e3, 1),
-                    "sets_after_injection": sup.fault_frame_seq - seq_before,
-                    "reason": sup.snapshot()["reason"]}
+        reaction = {
+            "fault_ms": round(t_fault * 1e3, 1),
+            "standing_ms": round(t_standing * 1e3, 1),
+            "sets_after_injection": sup.fault_frame_seq - seq_before,
+            "reason": sup.snapshot()["reason"],
+        }
         REACTIONS[name] = reaction
-        print(f"\n{name}: FAULT after {reaction['fault_ms']} ms, robot standing after "
-              f"{reaction['standing_ms']} ms, {reaction['sets_after_injection']} set(s) later; {reaction['reason']}")
+        print(
+            f"\n{name}: FAULT after {reaction['fault_ms']} ms, robot standing after "
+            f"{reaction['standing_ms']} ms, {reaction['sets_after_injection']} set(s) later; {reaction['reason']}"
+        )
         return reaction
 
     def stop(self) -> None:

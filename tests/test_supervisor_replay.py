@@ -20,8 +20,11 @@ def test_replay_of_a_recorded_session_finds_the_box(tmp_path, capsys):
     folder = tmp_path / "session"
     cell = DemoCell(fps=10.0, script=BoxScript(enter_when_y_mm=1e9, drag_s=1.5)).start()
     try:
-        rig = SyncedRig([MjpegCamera(url, name=c.name) for url, c in zip(cell.urls, cell.calibration.cameras)],
-                        sync_tolerance_s=0.06, max_age_s=0.4).start()
+        rig = SyncedRig(
+            [MjpegCamera(url, name=c.name) for url, c in zip(cell.urls, cell.calibration.cameras)],
+            sync_tolerance_s=0.06,
+            max_age_s=0.4,
+        ).start()
         cell.script.enter(time.monotonic() + 1.5)
         RigRecorder(rig, folder).record(duration_s=5.0)
         rig.stop()

@@ -9,7 +9,6 @@ reconnect; a real loss shows "disconnected" and the reset reconnects.
 from __future__ import annotations
 
 import pytest
-
 from conftest import wait_for
 from test_supervisor_units import _HealthyRig
 
@@ -21,8 +20,9 @@ from assys.sim.virtual_controller import DEFAULT_REGULAR_PROGRAM, VirtualControl
 def rmi_cell():
     vc = VirtualController(port=None, regular_speed_mm_s=600.0)
     vc.start()
-    link = RmiLink(port=vc.ports["rmi"], regular_program=DEFAULT_REGULAR_PROGRAM, regular_speed_mm_s=600.0,
-                   timeout_s=1.0)
+    link = RmiLink(
+        port=vc.ports["rmi"], regular_program=DEFAULT_REGULAR_PROGRAM, regular_speed_mm_s=600.0, timeout_s=1.0
+    )
     connects = []
     connect = link.connect
 
@@ -49,8 +49,9 @@ def test_robot_fault_is_not_a_disconnect_and_a_loss_reconnects_on_reset(rmi_cell
     vc, link, connects = rmi_cell
     calibration = default_rig()
     link.connect()
-    sup = Supervisor(_HealthyRig([c.name for c in calibration.cameras]), calibration, link,
-                     DEFAULT_REGULAR_PROGRAM.tolist())
+    sup = Supervisor(
+        _HealthyRig([c.name for c in calibration.cameras]), calibration, link, DEFAULT_REGULAR_PROGRAM.tolist()
+    )
     assert sup.snapshot()["robot"]["connected"] is True
 
     # A robot fault that is not a loss: RMI refuses an instruction beyond the workspace.

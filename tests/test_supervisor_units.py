@@ -59,12 +59,15 @@ def test_timings_last_and_median():
     assert timings.as_dict() == {"detect": 100.0, "detect_median": 3.0}
 
 
-@pytest.mark.parametrize("values, word", [
-    ({"frame_timeout_s": 0}, "frame_timeout_s"),
-    ({"clear_frames": 1.5}, "clear_frames"),
-    ({"ignore_px": [[0, 0, -1, 5]]}, "ignore_px"),
-    ({"speed": 3}, "unknown key(s): speed"),
-])
+@pytest.mark.parametrize(
+    "values, word",
+    [
+        ({"frame_timeout_s": 0}, "frame_timeout_s"),
+        ({"clear_frames": 1.5}, "clear_frames"),
+        ({"ignore_px": [[0, 0, -1, 5]]}, "ignore_px"),
+        ({"speed": 3}, "unknown key(s): speed"),
+    ],
+)
 def test_supervisor_config_names_the_bad_key(values, word):
     with pytest.raises(ValueError, match=word.replace("(", r"\(").replace(")", r"\)")):
         SupervisorConfig.from_dict(values)
@@ -88,20 +91,23 @@ def test_example_cell_file_is_valid(cell_file):
     assert cell.perception.workspace_max_mm == (1500.0, 800.0, 1200.0)
 
 
-@pytest.mark.parametrize("old, new, message", [
-    ("port = 6000", 'port = "abc"', "[robot] port: must be an integer"),
-    ("port = 6000", "port = 70000", "[robot] port: must be an integer in 1..65535, got 70000"),
-    ('protocol = "assys"', 'protocol = "modbus"', "[robot] protocol: must be one of"),
-    ("[tool]", "[tool]\ncolour = 1", "[tool] unknown key(s): colour"),
-    ('calibration = "rig.yaml"', 'calibration = "nope.yaml"', "[cameras] calibration: file"),
-    ("frame_timeout_s = 0.075", "frame_timeout_s = -1", "[supervisor] frame_timeout_s must be a number > 0"),
-    ("still_frames = 5", "still_frame = 5", "[perception] unknown key(s): still_frame"),
-    ("clearance_mm = 20.0", "clearance_mm = -3.0", "[avoidance]"),
-    ("min_mm = [300.0, -800.0, -20.0]", "min_mm = [300.0, -800.0]", "[workspace] min_mm: must be a list of 3"),
-    ("[800.0, 500.0, 400.0, 180.0, 0.0, 0.0]", "[800.0, 500.0, 400.0]", "[robot] regular_program"),
-    ("urls = [", "urls = [\n  ", None),  # harmless whitespace stays valid
-    ("[cameras]", "[cameras\n", "not valid TOML"),
-])
+@pytest.mark.parametrize(
+    "old, new, message",
+    [
+        ("port = 6000", 'port = "abc"', "[robot] port: must be an integer"),
+        ("port = 6000", "port = 70000", "[robot] port: must be an integer in 1..65535, got 70000"),
+        ('protocol = "assys"', 'protocol = "modbus"', "[robot] protocol: must be one of"),
+        ("[tool]", "[tool]\ncolour = 1", "[tool] unknown key(s): colour"),
+        ('calibration = "rig.yaml"', 'calibration = "nope.yaml"', "[cameras] calibration: file"),
+        ("frame_timeout_s = 0.075", "frame_timeout_s = -1", "[supervisor] frame_timeout_s must be a number > 0"),
+        ("still_frames = 5", "still_frame = 5", "[perception] unknown key(s): still_frame"),
+        ("clearance_mm = 20.0", "clearance_mm = -3.0", "[avoidance]"),
+        ("min_mm = [300.0, -800.0, -20.0]", "min_mm = [300.0, -800.0]", "[workspace] min_mm: must be a list of 3"),
+        ("[800.0, 500.0, 400.0, 180.0, 0.0, 0.0]", "[800.0, 500.0, 400.0]", "[robot] regular_program"),
+        ("urls = [", "urls = [\n  ", None),  # harmless whitespace stays valid
+        ("[cameras]", "[cameras\n", "not valid TOML"),
+    ],
+)
 def test_bad_cell_files_name_the_key(cell_file, old, new, message):
     text = cell_file.read_text()
     assert old in text
@@ -248,7 +254,12 @@ def test_blocked_leg_against_a_box_on_the_sweep_and_one_beside_it():
     program = RegularProgram([[800, -500, 400, 180, 0, 0], [800, 500, 400, 180, 0, 0]])
     tool = Tool(150.0, 25.0)
     start = program.poses[1]
-    on_path = Box.on_floor(800.0, 0.0, (300.0, 300.0, 400.0), 20.0, )
+    on_path = Box.on_floor(
+        800.0,
+        0.0,
+        (300.0, 300.0, 400.0),
+        20.0,
+    )
     on_path = Box(on_path.center_mm, on_path.size_mm, 20.0, uncertainty_mm=1.0)
     # tool radius 25 + clearance 20 + 3 x 1 mm uncertainty
     assert program.blocked(0, start, on_path, tool, 48.0, 10.0)
@@ -280,12 +291,15 @@ def test_camera_health_problem_names_the_camera_and_the_cause():
     from assys.cameras import CameraHealth
 
     def health(state="streaming", age=0.03, frozen=0.0, error=""):
-        return CameraHealth("cam2", "http://fake", state, 20.0, 10, age, age, frozen, 4 if frozen else 0,
-                            0, 0, age, error, 0, 0, None)
+        return CameraHealth(
+            "cam2", "http://fake", state, 20.0, 10, age, age, frozen, 4 if frozen else 0, 0, 0, age, error, 0, 0, None
+        )
 
     assert health().problem() == "" and health().problem(0.2) == ""
-    assert health(state="backoff", error="refused").problem() == \
-        "camera cam2 is not streaming (state backoff, last error: refused)"
+    assert (
+        health(state="backoff", error="refused").problem()
+        == "camera cam2 is not streaming (state backoff, last error: refused)"
+    )
     assert health(frozen=0.3).problem() == "camera cam2 repeats one picture (frozen camera) for 300 ms, 4 repeats"
     assert health(age=0.5).problem() == ""  # age only matters when a limit is given
     assert "500 ms old > 200 ms" in health(age=0.5).problem(0.2)
@@ -322,8 +336,10 @@ class _HealthyRig:
     def health(self):
         from assys.cameras import CameraHealth
 
-        return [CameraHealth(c.name, "http://fake", "streaming", 20.0, 9, 0.01, 0.01, 0.0, 0, 0, 0, 0.01, "", 0, 0,
-                             None) for c in self.cameras]
+        return [
+            CameraHealth(c.name, "http://fake", "streaming", 20.0, 9, 0.01, 0.01, 0.0, 0, 0, 0, 0.01, "", 0, 0, None)
+            for c in self.cameras
+        ]
 
     def latest(self):
         from assys.cameras import SyncResult
@@ -339,8 +355,12 @@ def test_hold_and_reset_requests_from_another_thread_are_carried_out_by_the_loop
 
     calibration = default_rig()
     link = _StandingLink()
-    sup = Supervisor(_HealthyRig([c.name for c in calibration.cameras]), calibration, link,
-                     [[800, -500, 400, 180, 0, 0], [800, 500, 400, 180, 0, 0]])
+    sup = Supervisor(
+        _HealthyRig([c.name for c in calibration.cameras]),
+        calibration,
+        link,
+        [[800, -500, 400, 180, 0, 0], [800, 500, 400, 180, 0, 0]],
+    )
     parked = threading.Event()
     sup._thread = threading.Thread(target=parked.wait, daemon=True)  # stands in for a running loop
     sup._thread.start()

@@ -10,14 +10,15 @@ import threading
 import time
 
 import pytest
-
-from assys.web import DashboardServer
+from conftest import wait_for as conftest_wait_for
 from web_browser import BrowserError, Chromium, find_chromium
 from web_fake import DEFAULT_OBSTACLE, FakeSupervisor, detour_path
-from conftest import wait_for as conftest_wait_for
 
-pytestmark = pytest.mark.skipif(find_chromium() is None,
-                                reason="chromium is not installed (apt-get install chromium; the Makefile's deps do it)")
+from assys.web import DashboardServer
+
+pytestmark = pytest.mark.skipif(
+    find_chromium() is None, reason="chromium is not installed (apt-get install chromium; the Makefile's deps do it)"
+)
 
 TOKEN = "browser-test-token-0123456789"
 
@@ -81,15 +82,25 @@ def view_seqs(browser) -> list:
 
 def test_page_loads_with_three_views_that_update(page, fake):
     assert page.evaluate("document.querySelectorAll('#views img').length") == 3
-    assert page.evaluate("[...document.querySelectorAll('#views .cam-name')].map((n) => n.textContent)") == ["cam1", "cam2", "cam3"]
+    assert page.evaluate("[...document.querySelectorAll('#views .cam-name')].map((n) => n.textContent)") == [
+        "cam1",
+        "cam2",
+        "cam3",
+    ]
     with FrameTicker(fake):
         page.wait_for("[0, 1, 2].every((i) => document.getElementById(`view-img-${i}`).src.startsWith('blob:'))")
         first_src = page.evaluate("document.getElementById('view-img-0').src")
         first = view_seqs(page)
-        page.wait_for(f"[0, 1, 2].every((i) => Number(document.getElementById(`view-img-${{i}}`).dataset.seq) > {max(first)} + 3)")
+        page.wait_for(
+            f"[0, 1, 2].every((i) => Number(document.getElementById(`view-img-${{i}}`).dataset.seq) > {max(first)} + 3)"
+        )
         assert page.evaluate("document.getElementById('view-img-0').src") != first_src
         # the pictures are real decoded JPEGs of the fake's size, not broken images
-        assert page.evaluate("[0, 1, 2].map((i) => document.getElementById(`view-img-${i}`).naturalWidth)") == [320, 320, 320]
+        assert page.evaluate("[0, 1, 2].map((i) => document.getElementById(`view-img-${i}`).naturalWidth)") == [
+            320,
+            320,
+            320,
+        ]
         assert int(page.evaluate("document.body.dataset.frameSeq")) >= max(view_seqs(page)) - 5
     assert set(fake.view_calls) == {0, 1, 2}
 
@@ -107,7 +118,9 @@ def test_state_shown_follows_the_supervisor(page, fake):
     fake.set_state("FAULT", "robot link lost: no heartbeat for 120 ms")
     page.wait_for("document.getElementById('state').textContent === 'FAULT'", timeout_s=3)
     assert "state-FAULT" in page.evaluate("document.getElementById('statebar').className")
-    banner = page.evaluate("[document.getElementById('banner').className, document.getElementById('banner').textContent]")
+    banner = page.evaluate(
+        "[document.getElementById('banner').className, document.getElementById('banner').textContent]"
+    )
     assert "hidden" not in banner[0] and "robot link lost: no heartbeat for 120 ms" in banner[1]
 
 
@@ -122,8 +135,11 @@ def test_hold_button_calls_request_hold(page, fake):
 def test_failed_hold_is_shown_loudly(page, fake):
     fake.fail_hold = ConnectionError("robot link down")
     page.click("#hold")
-    text = page.wait_for("document.getElementById('toast').classList.contains('toast-bad')"
-                         " && document.getElementById('toast').textContent", timeout_s=3)
+    text = page.wait_for(
+        "document.getElementById('toast').classList.contains('toast-bad')"
+        " && document.getElementById('toast').textContent",
+        timeout_s=3,
+    )
     assert "HOLD FAILED" in text and "robot link down" in text
 
 
@@ -145,7 +161,8 @@ def canvas_rgb(browser, view: str, x_mm: float, v_mm: float) -> list:
         f"(() => {{ const p = window.assysDashboard.plots['{view}'];"
         f" const c = document.getElementById('{view}-view').getContext('2d');"
         f" const d = c.getImageData(Math.round(p.x({x_mm}) * p.ratio), Math.round(p.y({v_mm}) * p.ratio), 1, 1).data;"
-        " return [d[0], d[1], d[2]]; })()")
+        " return [d[0], d[1], d[2]]; })()"
+    )
 
 
 def world_from_box_xy(x_mm: float, y_mm: float, yaw_deg: float) -> tuple:
@@ -210,7 +227,9 @@ def test_token_page_login_then_hold(browser, fake):
         browser.wait_for("document.body && document.body.innerText.includes('access token')")
         assert fake.snapshot_calls == 0
         browser.navigate(server.login_url)
-        browser.wait_for("document.getElementById('state') && document.getElementById('state').textContent === 'MONITORING'")
+        browser.wait_for(
+            "document.getElementById('state') && document.getElementById('state').textContent === 'MONITORING'"
+        )
         assert "token" not in browser.evaluate("location.href")  # moved into an HttpOnly cookie
         assert browser.evaluate("document.cookie") == ""
         browser.click("#hold")
@@ -220,9 +239,10 @@ def test_token_page_login_then_hold(browser, fake):
 
 
 def test_occupancy_and_coverage_pictures_are_shown(page, fake):
+    from test_web_server import _occupancy_report
+
     from assys.occupancy import Occupancy
     from assys.sim import default_rig
-    from test_web_server import _occupancy_report
 
     # before any occupancy: the panel says so, no picture is requested
     page.wait_for("document.getElementById('occupancy-text').textContent === 'no occupancy yet'")

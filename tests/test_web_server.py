@@ -12,10 +12,10 @@ import urllib.parse
 import cv2
 import numpy as np
 import pytest
+from web_fake import FakeSupervisor
 
 from assys.web import DashboardServer, generate_token
 from assys.web.server import is_loopback_host
-from web_fake import FakeSupervisor
 
 TOKEN = "t0ken-for-the-tests-0123456789"
 
@@ -87,7 +87,9 @@ def test_page_and_assets_are_served(served):
     assert "frame-ancestors 'none'" in headers["content-security-policy"]
 
 
-@pytest.mark.parametrize("path", ["/static/../server.py", "/static/%2e%2e/server.py", "/static/nothing.js", "/etc/passwd"])
+@pytest.mark.parametrize(
+    "path", ["/static/../server.py", "/static/%2e%2e/server.py", "/static/nothing.js", "/etc/passwd"]
+)
 def test_unknown_and_traversal_paths_are_404(served, path):
     _, url = served
     status, _, body = request(url, path)
@@ -103,23 +105,35 @@ def test_state_is_the_snapshot_as_json(served, fake):
     assert status == 200
     assert state["state"] == "OBSTACLE" and state["reason"] == "obstacle entered view 2"
     assert state["frame_seq"] == 7
-    assert state["events"][-1] == {"t": fake.events[-1]["t"], "from": "MONITORING", "to": "OBSTACLE",
-                                   "reason": "obstacle entered view 2"}
+    assert state["events"][-1] == {
+        "t": fake.events[-1]["t"],
+        "from": "MONITORING",
+        "to": "OBSTACLE",
+        "reason": "obstacle entered view 2",
+    }
     assert state["robot"]["tcp_pose"] == fake.tcp_pose
     assert [c["name"] for c in state["cameras"]] == ["cam1", "cam2", "cam3"]
 
 
 def test_numpy_values_and_non_finite_numbers_become_plain_json(served, fake):
     _, url = served
-    fake.obstacle = {"center_mm": np.array([950.0, 120.0, 200.0]), "size_mm": np.array([300.0, 300.0, 400.0]),
-                     "yaw_deg": np.float64(20.0), "uncertainty_mm": float("nan")}
+    fake.obstacle = {
+        "center_mm": np.array([950.0, 120.0, 200.0]),
+        "size_mm": np.array([300.0, 300.0, 400.0]),
+        "yaw_deg": np.float64(20.0),
+        "uncertainty_mm": float("nan"),
+    }
     fake.tcp_pose = [np.float32(1.5), 2.0, float("inf"), 0, 0, np.int64(3)]
     status, headers, body = request(url, "/api/state")
     assert status == 200
     assert b"NaN" not in body and b"Infinity" not in body  # JSON.parse in the page rejects those
     state = json.loads(body)
-    assert state["obstacle"] == {"center_mm": [950.0, 120.0, 200.0], "size_mm": [300.0, 300.0, 400.0],
-                                 "yaw_deg": 20.0, "uncertainty_mm": None}
+    assert state["obstacle"] == {
+        "center_mm": [950.0, 120.0, 200.0],
+        "size_mm": [300.0, 300.0, 400.0],
+        "yaw_deg": 20.0,
+        "uncertainty_mm": None,
+    }
     assert state["robot"]["tcp_pose"] == [1.5, 2.0, None, 0, 0, 3]
 
 
@@ -232,16 +246,29 @@ def test_stuck_supervisor_does_not_block_other_requests(fake):
 # ---------------------------------------------------------------- hold and reset
 def test_hold_calls_request_hold(served, fake):
     _, url = served
-    status, reply = get_json(url, "/api/hold", method="POST", body={"reason": "operator (dashboard)"},
-                             headers={"Content-Type": "application/json"})
+    status, reply = get_json(
+        url,
+        "/api/hold",
+        method="POST",
+        body={"reason": "operator (dashboard)"},
+        headers={"Content-Type": "application/json"},
+    )
     assert status == 200 and reply["ok"] is True
     status, reply = get_json(url, "/api/hold", method="POST")
     assert status == 200
     assert fake.holds == ["operator (dashboard)", "operator"]
 
 
-@pytest.mark.parametrize("body", [b"{not json", b"[1, 2]", json.dumps({"reason": 5}).encode(),
-                                  json.dumps({"reason": "x" * 201}).encode(), json.dumps({"reason": "a\nb"}).encode()])
+@pytest.mark.parametrize(
+    "body",
+    [
+        b"{not json",
+        b"[1, 2]",
+        json.dumps({"reason": 5}).encode(),
+        json.dumps({"reason": "x" * 201}).encode(),
+        json.dumps({"reason": "a\nb"}).encode(),
+    ],
+)
 def test_hold_with_a_bad_body_is_400_and_no_action(served, fake, body):
     _, url = served
     status, err = get_json(url, "/api/hold", method="POST", body=body)
@@ -411,9 +438,20 @@ def test_port_in_use_is_an_oserror(fake):
         first.stop()
 
 
-@pytest.mark.parametrize("host,expected", [("127.0.0.1", True), ("127.0.0.2", True), ("localhost", True), ("::1", True),
-                                           ("[::1]", True), ("0.0.0.0", False), ("10.0.0.1", False), ("", False),
-                                           ("localhost.evil.example", False)])
+@pytest.mark.parametrize(
+    "host,expected",
+    [
+        ("127.0.0.1", True),
+        ("127.0.0.2", True),
+        ("localhost", True),
+        ("::1", True),
+        ("[::1]", True),
+        ("0.0.0.0", False),
+        ("10.0.0.1", False),
+        ("", False),
+        ("localhost.evil.example", False),
+    ],
+)
 def test_is_loopback_host(host, expected):
     assert is_loopback_host(host) is expected
 
@@ -438,9 +476,9 @@ def test_ipv6_loopback(fake):
 
 def test_math_isfinite_guard_is_not_fooled_by_large_ints(served, fake):
     _, url = served
-    fake.frame_seq = 2 ** 53 + 1
+    fake.frame_seq = 2**53 + 1
     status, state = get_json(url, "/api/state")
-    assert status == 200 and state["frame_seq"] == 2 ** 53 + 1 and not math.isnan(state["since_s"])
+    assert status == 200 and state["frame_seq"] == 2**53 + 1 and not math.isnan(state["since_s"])
 
 
 # ---------------------------------------------------------------- occupancy pictures
@@ -452,10 +490,11 @@ def _occupancy_report(point_mm):
     origin, voxel = np.array([300.0, -800.0, 0.0]), 20.0
     grid = np.zeros((60, 80, 60), np.uint8)
     idx = tuple(int(v) for v in (np.asarray(point_mm) - origin) // voxel)
-    grid[idx[0] - 2:idx[0] + 3, idx[1] - 2:idx[1] + 3, 0:idx[2] + 1] = 1  # a 100 x 100 mm column
+    grid[idx[0] - 2 : idx[0] + 3, idx[1] - 2 : idx[1] + 3, 0 : idx[2] + 1] = 1  # a 100 x 100 mm column
     box = Box.on_floor(point_mm[0], point_mm[1], (100.0, 100.0, (idx[2] + 1) * voxel))
-    cluster = SimpleNamespace(box=box, volume_mm3=float(grid.sum()) * voxel ** 3, counts=True, seen=True,
-                              touches_robot=False)
+    cluster = SimpleNamespace(
+        box=box, volume_mm3=float(grid.sum()) * voxel**3, counts=True, seen=True, touches_robot=False
+    )
     return SimpleNamespace(grid=grid, evidence=grid * 2, origin_mm=origin, voxel_mm=voxel, clusters=[cluster])
 
 
@@ -478,7 +517,7 @@ def test_occupancy_picture_and_snapshot_carry_the_occupied_voxels(served, fake):
     assert status == 200 and headers["content-type"] == "image/png"
     img = cv2.imdecode(np.frombuffer(body, np.uint8), cv2.IMREAD_COLOR)
     red = np.all(img == COLOURS["occupied"], axis=2)
-    assert red.sum() > 100   # the column in the three views (the legend swatch is 13 x 13 = 169 px)
+    assert red.sum() > 100  # the column in the three views (the legend swatch is 13 x 13 = 169 px)
     assert np.all(img == COLOURS["box"], axis=2).sum() > 50
 
 

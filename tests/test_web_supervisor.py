@@ -9,13 +9,14 @@ from __future__ import annotations
 import time
 
 import pytest
+from conftest import wait_for as conftest_wait_for
+from web_browser import BrowserError, Chromium, find_chromium
 
 from assys.web import DashboardServer
-from web_browser import BrowserError, Chromium, find_chromium
-from conftest import wait_for as conftest_wait_for
 
-pytestmark = pytest.mark.skipif(find_chromium() is None,
-                                reason="chromium is not installed (apt-get install chromium; the Makefile's deps do it)")
+pytestmark = pytest.mark.skipif(
+    find_chromium() is None, reason="chromium is not installed (apt-get install chromium; the Makefile's deps do it)"
+)
 
 
 def wait_until(predicate, timeout_s, poll_s=0.01):
@@ -38,22 +39,36 @@ def test_dashboard_on_the_demo_cell(tmp_path):
         server.start()
         browser.navigate(server.url)
         browser.wait_for("document.body && document.body.dataset.ready === '1'", timeout_s=10)
-        assert browser.evaluate("[...document.querySelectorAll('#views .cam-name')].map((n) => n.textContent)") == \
-            supervisor.camera_names
+        assert (
+            browser.evaluate("[...document.querySelectorAll('#views .cam-name')].map((n) => n.textContent)")
+            == supervisor.camera_names
+        )
         browser.wait_for("document.getElementById('state').textContent === 'MONITORING'", timeout_s=20)
 
         # the views update: each picture is replaced by a newer frame
-        browser.wait_for("[0, 1, 2].every((i) => document.getElementById(`view-img-${i}`).naturalWidth === 640)", timeout_s=10)
+        browser.wait_for(
+            "[0, 1, 2].every((i) => document.getElementById(`view-img-${i}`).naturalWidth === 640)", timeout_s=10
+        )
         first = browser.evaluate("[0, 1, 2].map((i) => Number(document.getElementById(`view-img-${i}`).dataset.seq))")
-        browser.wait_for(f"[0, 1, 2].every((i) => Number(document.getElementById(`view-img-${{i}}`).dataset.seq) > {max(first)})",
-                         timeout_s=10)
+        browser.wait_for(
+            f"[0, 1, 2].every((i) => Number(document.getElementById(`view-img-${{i}}`).dataset.seq) > {max(first)})",
+            timeout_s=10,
+        )
 
         # the box is dragged in: the page leaves MONITORING and logs the transition, then shows the box
         browser.wait_for("document.getElementById('state').textContent !== 'MONITORING'", timeout_s=40)
-        assert browser.evaluate("document.getElementById('state').textContent") in \
-            {"OBSTACLE", "RECONSTRUCT", "PLAN", "AVOID", "RESUME"}
-        browser.wait_for("[...document.querySelectorAll('#events tr')].some((row) =>"
-                         " row.children[1].textContent === 'MONITORING → OBSTACLE')", timeout_s=5)
+        assert browser.evaluate("document.getElementById('state').textContent") in {
+            "OBSTACLE",
+            "RECONSTRUCT",
+            "PLAN",
+            "AVOID",
+            "RESUME",
+        }
+        browser.wait_for(
+            "[...document.querySelectorAll('#events tr')].some((row) =>"
+            " row.children[1].textContent === 'MONITORING → OBSTACLE')",
+            timeout_s=5,
+        )
         browser.wait_for("document.getElementById('obstacle-text').textContent.startsWith('at ')", timeout_s=30)
         assert supervisor.state.value != "FAULT", supervisor.snapshot()["reason"]
 
@@ -63,15 +78,20 @@ def test_dashboard_on_the_demo_cell(tmp_path):
         occupancy = supervisor.snapshot()["occupancy"]
         assert occupancy["voxels"]["occupied"] > 0 and occupancy["clusters"], occupancy
         assert browser.evaluate("document.getElementById('coverage-text').textContent").startswith(
-            "fewer than two cameras: ")
+            "fewer than two cameras: "
+        )
 
         # the operator holds the robot from the page
         browser.click("#hold")
         clicked = time.monotonic()
-        assert wait_until(lambda: cell.controller.state in (RobotState.HOLDING, RobotState.HELD), 3), cell.controller.state
+        assert wait_until(lambda: cell.controller.state in (RobotState.HOLDING, RobotState.HELD), 3), (
+            cell.controller.state
+        )
         held_after_s = time.monotonic() - clicked
         browser.wait_for("document.getElementById('state').textContent === 'FAULT'", timeout_s=3)
-        assert "hold requested: operator (dashboard)" in browser.evaluate("document.getElementById('reason').textContent")
+        assert "hold requested: operator (dashboard)" in browser.evaluate(
+            "document.getElementById('reason').textContent"
+        )
         assert wait_until(lambda: cell.controller.state is RobotState.HELD, 3), cell.controller.state
         browser.wait_for("document.getElementById('robot-held').textContent === 'robot HELD'", timeout_s=3)
         print(f"dashboard hold click -> virtual controller holding: {held_after_s * 1e3:.0f} ms")
@@ -81,9 +101,14 @@ def test_dashboard_on_the_demo_cell(tmp_path):
         time.sleep(0.3)
         assert supervisor.state.value == "FAULT"
         browser.click("#reset")
-        browser.wait_for("document.getElementById('state').textContent !== 'FAULT'"
-                         " && document.getElementById('state').textContent !== 'NO LINK'", timeout_s=5)
-        assert supervisor.state.value in {"RESUME", "MONITORING", "PLAN", "AVOID", "OBSTACLE"}, supervisor.snapshot()["reason"]
+        browser.wait_for(
+            "document.getElementById('state').textContent !== 'FAULT'"
+            " && document.getElementById('state').textContent !== 'NO LINK'",
+            timeout_s=5,
+        )
+        assert supervisor.state.value in {"RESUME", "MONITORING", "PLAN", "AVOID", "OBSTACLE"}, supervisor.snapshot()[
+            "reason"
+        ]
     finally:
         server.stop()
         supervisor.stop()

@@ -6,7 +6,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
 from conftest import shared_data
 
 IMAGE_SIZE = (768, 576)

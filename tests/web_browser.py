@@ -57,16 +57,37 @@ class Chromium:
             os.dup2(high_w, 4)
 
         args = [
-            binary, "--headless", "--remote-debugging-pipe", f"--user-data-dir={self._profile.name}",
-            "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--no-first-run", "--no-default-browser-check",
-            "--disable-extensions", "--disable-background-networking", "--disable-component-update", "--disable-sync",
-            "--disable-default-apps", "--disable-domain-reliability", "--disable-client-side-phishing-detection",
-            "--metrics-recording-only", "--mute-audio", "--hide-scrollbars",
+            binary,
+            "--headless",
+            "--remote-debugging-pipe",
+            f"--user-data-dir={self._profile.name}",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-dev-shm-usage",
+            "--no-first-run",
+            "--no-default-browser-check",
+            "--disable-extensions",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--disable-default-apps",
+            "--disable-domain-reliability",
+            "--disable-client-side-phishing-detection",
+            "--metrics-recording-only",
+            "--mute-audio",
+            "--hide-scrollbars",
             "--host-resolver-rules=MAP * ~NOTFOUND , EXCLUDE 127.0.0.1",  # nothing but the loopback
-            f"--window-size={width},{height}", "about:blank",
+            f"--window-size={width},{height}",
+            "about:blank",
         ]
-        self._proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                      stderr=subprocess.PIPE, close_fds=False, preexec_fn=wire_pipes)
+        self._proc = subprocess.Popen(
+            args,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            close_fds=False,
+            preexec_fn=wire_pipes,
+        )
         os.close(to_browser_r)
         os.close(from_browser_w)
         self._next_id = 0
@@ -81,7 +102,9 @@ class Chromium:
             self.session = self._attach_page()
             self.send("Page.enable")
             self.send("Runtime.enable")
-            self.send("Emulation.setDeviceMetricsOverride", width=width, height=height, deviceScaleFactor=1, mobile=False)
+            self.send(
+                "Emulation.setDeviceMetricsOverride", width=width, height=height, deviceScaleFactor=1, mobile=False
+            )
         except Exception:
             self.close()
             raise
@@ -129,8 +152,10 @@ class Chromium:
                 left = deadline - time.monotonic()
                 if self._closed or left <= 0:
                     tail = b"".join(self._stderr_tail).decode(errors="replace")[-1500:]
-                    raise BrowserError(f"no reply to {method} ({'browser exited' if self._closed else 'timeout'}); "
-                                       f"chromium said: {tail}")
+                    raise BrowserError(
+                        f"no reply to {method} ({'browser exited' if self._closed else 'timeout'}); "
+                        f"chromium said: {tail}"
+                    )
                 self._cond.wait(left)
             reply = self._replies.pop(msg_id)
         if "error" in reply:
@@ -147,7 +172,9 @@ class Chromium:
             if time.monotonic() > deadline:
                 raise BrowserError("chromium opened no page")
             time.sleep(0.05)
-        return self.send("Target.attachToTarget", session=None, targetId=pages[0]["targetId"], flatten=True)["sessionId"]
+        return self.send("Target.attachToTarget", session=None, targetId=pages[0]["targetId"], flatten=True)[
+            "sessionId"
+        ]
 
     # ------------------------------------------------------------ page helpers
     def navigate(self, url: str) -> None:
@@ -157,8 +184,10 @@ class Chromium:
         """The value of a JavaScript expression in the page (promises awaited)."""
         result = self.send("Runtime.evaluate", expression=expression, returnByValue=True, awaitPromise=True)
         if "exceptionDetails" in result:
-            raise BrowserError(f"page script failed: {result['exceptionDetails'].get('text')} "
-                               f"{result['exceptionDetails'].get('exception', {}).get('description', '')}")
+            raise BrowserError(
+                f"page script failed: {result['exceptionDetails'].get('text')} "
+                f"{result['exceptionDetails'].get('exception', {}).get('description', '')}"
+            )
         return result["result"].get("value")
 
     def wait_for(self, expression: str, timeout_s: float = 10.0, interval_s: float = 0.05):
@@ -179,7 +208,8 @@ class Chromium:
         """A real mouse click (press and release) at the centre of the element."""
         box = self.evaluate(
             f"(() => {{ const r = document.querySelector({json.dumps(selector)}).getBoundingClientRect();"
-            " return [r.left + r.width / 2, r.top + r.height / 2, r.width, r.height]; })()")
+            " return [r.left + r.width / 2, r.top + r.height / 2, r.width, r.height]; })()"
+        )
         x, y, w, h = box
         if w <= 0 or h <= 0:
             raise BrowserError(f"{selector} is not visible")
@@ -247,12 +277,16 @@ def main(argv=None) -> int:
         return _demo_screenshot(args)
     fake = avoiding_fake()
     if args.state:
-        fake.set_state(args.state, "camera cam2 frozen: no new frame for 180 ms" if args.state == "FAULT" else "scripted")
+        fake.set_state(
+            args.state, "camera cam2 frozen: no new frame for 180 ms" if args.state == "FAULT" else "scripted"
+        )
     fake.advance(1)
     with DashboardServer(fake) as server, Chromium(args.width, args.height) as browser:
         browser.navigate(server.url)
-        browser.wait_for("[0, 1, 2].every((i) => document.getElementById(`view-img-${i}`)?.complete"
-                         " && document.getElementById(`view-img-${i}`).naturalWidth > 0)")
+        browser.wait_for(
+            "[0, 1, 2].every((i) => document.getElementById(`view-img-${i}`)?.complete"
+            " && document.getElementById(`view-img-${i}`).naturalWidth > 0)"
+        )
         time.sleep(0.5)
         browser.screenshot(args.out)
     print(args.out)
@@ -270,7 +304,9 @@ def _demo_screenshot(args) -> int:
             with DashboardServer(supervisor, refresh_ms=100) as server, Chromium(args.width, args.height) as browser:
                 browser.navigate(server.url)
                 wanted = args.state or "AVOID"
-                browser.wait_for(f"document.getElementById('state').textContent === '{wanted}'", timeout_s=60, interval_s=0.01)
+                browser.wait_for(
+                    f"document.getElementById('state').textContent === '{wanted}'", timeout_s=60, interval_s=0.01
+                )
                 time.sleep(0.25)
                 browser.screenshot(args.out)
         finally:

@@ -44,7 +44,9 @@ class FakeSupervisor:
         self.state = "MONITORING"
         self.reason = "watching the cell"
         self.entered = time.time()
-        self.events: list[dict] = [{"t": self.entered, "from": "STARTING", "to": "MONITORING", "reason": "cameras synchronised"}]
+        self.events: list[dict] = [
+            {"t": self.entered, "from": "STARTING", "to": "MONITORING", "reason": "cameras synchronised"}
+        ]
         self.frame_seq = 0
         self.held = False
         self.obstacle = None
@@ -91,10 +93,18 @@ class FakeSupervisor:
                 "reason": self.reason,
                 "since_s": time.time() - self.entered,
                 "events": list(self.events),
-                "timings_ms": {"detect": 3.2, "detect_median": 3.0, "corners": 11.5, "corners_median": 10.9,
-                               "reconstruct": 0.8, "reconstruct_median": 0.7},
+                "timings_ms": {
+                    "detect": 3.2,
+                    "detect_median": 3.0,
+                    "corners": 11.5,
+                    "corners_median": 10.9,
+                    "reconstruct": 0.8,
+                    "reconstruct_median": 0.7,
+                },
                 "robot": {"connected": True, "held": self.held, "tcp_pose": list(self.tcp_pose)},
-                "cameras": [{"name": n, "fps": 20.0, "age_ms": 30.0, "ok": True, "reason": ""} for n in self.camera_names],
+                "cameras": [
+                    {"name": n, "fps": 20.0, "age_ms": 30.0, "ok": True, "reason": ""} for n in self.camera_names
+                ],
                 "obstacle": self.obstacle,
                 "regular_path": [list(p) for p in REGULAR_PATH],
                 "alternative_path": list(self.alternative_path),
@@ -107,8 +117,10 @@ class FakeSupervisor:
     def _occupancy_fields(self) -> dict:
         from assys.perception.occupancy_views import coverage_summary, occupancy_summary
 
-        return {"occupancy": occupancy_summary(self.occupancy_report, self.frame_seq),
-                "coverage": coverage_summary(self.coverage_grid)}
+        return {
+            "occupancy": occupancy_summary(self.occupancy_report, self.frame_seq),
+            "coverage": coverage_summary(self.coverage_grid),
+        }
 
     def occupancy_png(self) -> bytes | None:
         from assys.perception.occupancy_views import occupancy_png
@@ -150,8 +162,12 @@ class FakeSupervisor:
 
 
 # ------------------------------------------------------------------ a realistic picture of the cell
-DEFAULT_OBSTACLE = {"center_mm": [950.0, 120.0, 200.0], "size_mm": [300.0, 300.0, 400.0], "yaw_deg": 20.0,
-                    "uncertainty_mm": 4.0}
+DEFAULT_OBSTACLE = {
+    "center_mm": [950.0, 120.0, 200.0],
+    "size_mm": [300.0, 300.0, 400.0],
+    "yaw_deg": 20.0,
+    "uncertainty_mm": 4.0,
+}
 
 
 def detour_path(obstacle=DEFAULT_OBSTACLE, step_mm: float = 50.0) -> list:
@@ -174,8 +190,10 @@ def sim_views_with_overlays(obstacle=DEFAULT_OBSTACLE) -> list:
     cell = SimulatedCell()
     views = cell.views(cell.scene.with_obstacle(box))
     cams = cell.rig.cameras
-    return [encode_jpeg(draw_view(img, cams, i, box=box, pixels=cams[i].project(box.top_corners())), 85)
-            for i, img in enumerate(views)]
+    return [
+        encode_jpeg(draw_view(img, cams, i, box=box, pixels=cams[i].project(box.top_corners())), 85)
+        for i, img in enumerate(views)
+    ]
 
 
 def avoiding_fake() -> FakeSupervisor:

@@ -2,7 +2,6 @@
 // 4 (one box top), 50 (a frame's corner candidates) and 1000 points. Fixed seed.
 #include <benchmark/benchmark.h>
 
-
 #include "assys/camera.hpp"
 #include "assys/triangulation.hpp"
 #include "testing/synthetic_rig.hpp"

@@ -36,14 +36,16 @@ std::vector<cv::Mat> scene(int obstacles, int noise, bool all_unknown) {
     cv::Mat l(480, 640, CV_8UC1, cv::Scalar(all_unknown ? 3 : 0));
     if (!all_unknown) {
       for (int k = 0; k < obstacles; ++k) {
-        const int x = std::uniform_int_distribution<int>(60, 520)(rng), y = std::uniform_int_distribution<int>(60, 380)(rng);
+        const int x = std::uniform_int_distribution<int>(60, 520)(rng),
+                  y = std::uniform_int_distribution<int>(60, 380)(rng);
         const int w = obstacles == 1 ? 90 : 30, h = obstacles == 1 ? 80 : 30;
         cv::rectangle(l, cv::Rect(x + w, y + 10, w / 2, h), cv::Scalar(2), -1);  // shadow beside it
         cv::rectangle(l, cv::Rect(x, y, w, h), cv::Scalar(1), -1);
       }
       cv::line(l, cv::Point(0, 20 + 40 * c), cv::Point(260, 200), cv::Scalar(3), 40);  // the arm
       for (int k = 0; k < noise; ++k)
-        l.at<uint8_t>(std::uniform_int_distribution<int>(0, 479)(rng), std::uniform_int_distribution<int>(0, 639)(rng)) = 1;
+        l.at<uint8_t>(std::uniform_int_distribution<int>(0, 479)(rng),
+                      std::uniform_int_distribution<int>(0, 639)(rng)) = 1;
     }
     labels.push_back(l);
   }

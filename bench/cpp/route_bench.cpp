@@ -52,8 +52,8 @@ BENCHMARK(BM_RouteLengths);
 
 void BM_GoverningView(benchmark::State& state) {
   const auto p = pairs(256);
-  assys::ClearanceModel model({assys::makeZBox({0.0, 0.0, 100.0}, {200.0, 300.0, 200.0}, 20.0)}, {150.0, 25.0},
-                              20.0, {});
+  assys::ClearanceModel model({assys::makeZBox({0.0, 0.0, 100.0}, {200.0, 300.0, 200.0}, 20.0)},
+                              {150.0, 25.0}, 20.0, {});
   const std::vector<std::array<bool, 4>> ok = {assys::cornerReach(model, 0)};
   for (auto _ : state)
     for (const auto& [a, b] : p) benchmark::DoNotOptimize(assys::governingView(model, ok, a, b, 400.0, 10.0));
@@ -63,8 +63,8 @@ BENCHMARK(BM_GoverningView);
 
 void BM_PlanArrays(benchmark::State& state) {
   // a 40-waypoint detour over a box, tool down and tilting slowly
-  assys::ClearanceModel model({assys::makeZBox({800.0, 0.0, 100.0}, {100.0, 400.0, 200.0}, 0.0)}, {150.0, 25.0},
-                              20.0, {});
+  assys::ClearanceModel model({assys::makeZBox({800.0, 0.0, 100.0}, {100.0, 400.0, 200.0}, 0.0)},
+                              {150.0, 25.0}, 20.0, {});
   std::vector<Vec3> pts;
   std::vector<Quat> qs;
   for (int i = 0; i < 40; ++i) {

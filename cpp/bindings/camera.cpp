@@ -31,7 +31,8 @@ assys::CameraModel makeCamera(const Eigen::Matrix3d& K, const Eigen::VectorXd& d
 }  // namespace
 
 void register_camera(py::module_& m) {
-  py::class_<assys::CameraModel>(m, "CameraModel", "Pinhole camera with OpenCV-order distortion; cam_from_world pose.")
+  py::class_<assys::CameraModel>(m, "CameraModel",
+                                 "Pinhole camera with OpenCV-order distortion; cam_from_world pose.")
       .def(py::init(&makeCamera), py::arg("K"), py::arg("dist"), py::arg("R"), py::arg("t"), py::arg("width"),
            py::arg("height"))
       .def_property_readonly("K", [](const assys::CameraModel& c) { return c.K; })
@@ -60,8 +61,8 @@ void register_camera(py::module_& m) {
           py::arg("points_world"), "World points (N,3) mm -> distorted pixels (N,2); NaN behind the camera.")
       .def(
           "undistort_pixels",
-          [](const assys::CameraModel& cam, const Eigen::Ref<const RowMatrixX2d>& distorted, int max_iterations,
-             double tolerance) {
+          [](const assys::CameraModel& cam, const Eigen::Ref<const RowMatrixX2d>& distorted,
+             int max_iterations, double tolerance) {
             RowMatrixX2d out(distorted.rows(), 2);
             int failures;
             {
@@ -93,5 +94,6 @@ void register_camera(py::module_& m) {
         if (!assys::decomposeProjectionMatrix(P, &K, &R, &t)) return py::none();
         return py::make_tuple(K, R, t);
       },
-      py::arg("P"), "P (3,4) -> (K, R, t) with K(2,2)=1, det R = +1; None if the left 3x3 block is singular.");
+      py::arg("P"),
+      "P (3,4) -> (K, R, t) with K(2,2)=1, det R = +1; None if the left 3x3 block is singular.");
 }

@@ -35,14 +35,16 @@ void register_clearance(py::module_& m) {
                        double clearance_mm, double floor_z_mm, double floor_clearance_mm, double reach_mm,
                        double shoulder_height_mm, double wrist_offset_mm) {
              std::vector<assys::ZBox> zboxes;
-             for (const auto& [center, size, yaw] : boxes) zboxes.push_back(assys::makeZBox(center, size, yaw));
+             for (const auto& [center, size, yaw] : boxes)
+               zboxes.push_back(assys::makeZBox(center, size, yaw));
              assys::CapsuleTool tool{tool_length_mm, tool_radius_mm};
-             assys::CellWorkspace ws{floor_z_mm, floor_clearance_mm, reach_mm, shoulder_height_mm, wrist_offset_mm};
+             assys::CellWorkspace ws{floor_z_mm, floor_clearance_mm, reach_mm, shoulder_height_mm,
+                                     wrist_offset_mm};
              return assys::ClearanceModel(std::move(zboxes), tool, clearance_mm, ws);
            }),
            py::arg("boxes"), py::arg("tool_length_mm"), py::arg("tool_radius_mm"), py::arg("clearance_mm"),
-           py::arg("floor_z_mm"), py::arg("floor_clearance_mm"), py::arg("reach_mm"), py::arg("shoulder_height_mm"),
-           py::arg("wrist_offset_mm"))
+           py::arg("floor_z_mm"), py::arg("floor_clearance_mm"), py::arg("reach_mm"),
+           py::arg("shoulder_height_mm"), py::arg("wrist_offset_mm"))
       .def(
           "motion_is_clear",
           [](const assys::ClearanceModel& self, py::handle p0_arg, py::handle q0_arg, py::handle p1_arg,
@@ -65,7 +67,8 @@ void register_clearance(py::module_& m) {
           "Certify the straight-line, slerp-orientation motion (p0, q0) -> (p1, q1): (ok, reason).")
       .def(
           "slack",
-          [](const assys::ClearanceModel& self, int k, const assys::Vec3& p, const assys::Vec3& z, bool exact) {
+          [](const assys::ClearanceModel& self, int k, const assys::Vec3& p, const assys::Vec3& z,
+             bool exact) {
             checkIndex(self, k, self.numConstraints(), "constraint");
             return self.slack(k, p, z, exact);
           },
@@ -82,14 +85,15 @@ void register_clearance(py::module_& m) {
           [](const assys::ClearanceModel& self, const assys::Vec3& p, const assys::Quat& q) {
             return self.boxClearance(p, q);
           },
-          py::arg("p"), py::arg("q"), "Distance (mm) between the capsule surface and the nearest box (inf: none).")
+          py::arg("p"), py::arg("q"),
+          "Distance (mm) between the capsule surface and the nearest box (inf: none).")
       .def(
           "min_box_clearance",
           [](const assys::ClearanceModel& self, const std::vector<assys::Vec3>& points,
              const std::vector<assys::Quat>& quats) {
             if (points.size() != quats.size())
-              throw py::value_error("need one quaternion per point, got " + std::to_string(quats.size()) + " for " +
-                                    std::to_string(points.size()) + " points");
+              throw py::value_error("need one quaternion per point, got " + std::to_string(quats.size()) +
+                                    " for " + std::to_string(points.size()) + " points");
             py::gil_scoped_release nogil;
             return self.minBoxClearance(points, quats);
           },
@@ -100,7 +104,8 @@ void register_clearance(py::module_& m) {
             const auto [k, gap] = self.nearestBox(p);
             return py::make_tuple(k, gap);
           },
-          py::arg("p"), "(index, gap): the box whose grown surface is nearest to p, and that gap (-1, inf: none).")
+          py::arg("p"),
+          "(index, gap): the box whose grown surface is nearest to p, and that gap (-1, inf: none).")
       .def(
           "box_point_distance",
           [](const assys::ClearanceModel& self, int k, const assys::Vec3& p) {
@@ -114,15 +119,18 @@ void register_clearance(py::module_& m) {
             checkIndex(self, k, self.numBoxes(), "box");
             return assys::segmentBoxDistance(self.box(k), p0, p1);
           },
-          py::arg("k"), py::arg("p0"), py::arg("p1"), "Exact distance (mm) of the world segment p0 p1 to box k.")
+          py::arg("k"), py::arg("p0"), py::arg("p1"),
+          "Exact distance (mm) of the world segment p0 p1 to box k.")
       .def_property_readonly("n_constraints", &assys::ClearanceModel::numConstraints)
       .def_property_readonly("required", &assys::ClearanceModel::required)
       .def_property_readonly("wrist_lever", &assys::ClearanceModel::wristLever);
 
   m.def(
       "segment_box_distance",
-      [](const assys::Vec3& p0, const assys::Vec3& p1, const assys::Vec3& center_mm, const assys::Vec3& size_mm,
-         double yaw_deg) { return assys::segmentBoxDistance(assys::makeZBox(center_mm, size_mm, yaw_deg), p0, p1); },
+      [](const assys::Vec3& p0, const assys::Vec3& p1, const assys::Vec3& center_mm,
+         const assys::Vec3& size_mm, double yaw_deg) {
+        return assys::segmentBoxDistance(assys::makeZBox(center_mm, size_mm, yaw_deg), p0, p1);
+      },
       py::arg("p0"), py::arg("p1"), py::arg("center_mm"), py::arg("size_mm"), py::arg("yaw_deg"),
       "Exact distance (mm) between the world segment p0 p1 and a z-rotated box (0 when they meet).");
 }

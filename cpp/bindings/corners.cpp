@@ -18,29 +18,29 @@ namespace {
 using Image = py::array_t<uint8_t, py::array::c_style>;
 
 // Every CssParams field once: name and member, for the keyword constructor, properties and dict.
-#define ASSYS_CSS_FIELDS(X)  \
-  X(canny_sigma)             \
-  X(canny_high)              \
-  X(canny_low)               \
-  X(canny_low_percentile)    \
-  X(gap_size)                \
-  X(min_curve_length_ratio)  \
-  X(loop_end_distance)       \
-  X(sigma)                   \
-  X(gaussian_die_off)        \
-  X(curvature_quantum)       \
-  X(round_corner_ratio)      \
-  X(max_corner_angle)        \
-  X(endpoints)               \
-  X(endpoint_min_distance)   \
-  X(t_junctions)             \
-  X(t_junction_radius)       \
-  X(subpixel)                \
-  X(subpixel_arm_length)     \
-  X(subpixel_arm_skip)       \
-  X(subpixel_max_residual)   \
-  X(subpixel_half_window)    \
-  X(subpixel_zero_zone)      \
+#define ASSYS_CSS_FIELDS(X) \
+  X(canny_sigma)            \
+  X(canny_high)             \
+  X(canny_low)              \
+  X(canny_low_percentile)   \
+  X(gap_size)               \
+  X(min_curve_length_ratio) \
+  X(loop_end_distance)      \
+  X(sigma)                  \
+  X(gaussian_die_off)       \
+  X(curvature_quantum)      \
+  X(round_corner_ratio)     \
+  X(max_corner_angle)       \
+  X(endpoints)              \
+  X(endpoint_min_distance)  \
+  X(t_junctions)            \
+  X(t_junction_radius)      \
+  X(subpixel)               \
+  X(subpixel_arm_length)    \
+  X(subpixel_arm_skip)      \
+  X(subpixel_max_residual)  \
+  X(subpixel_half_window)   \
+  X(subpixel_zero_zone)     \
   X(subpixel_max_shift)
 
 template <class T>
@@ -64,10 +64,10 @@ assys::CssParams paramsFromKwargs(const py::kwargs& kwargs) {
   for (auto item : kwargs) {
     const std::string key = py::str(item.first);
     bool known = false;
-#define ASSYS_ASSIGN(name)                              \
-  if (key == #name) {                                   \
-    assignField(params.name, #name, item.second);       \
-    known = true;                                       \
+#define ASSYS_ASSIGN(name)                        \
+  if (key == #name) {                             \
+    assignField(params.name, #name, item.second); \
+    known = true;                                 \
   }
     ASSYS_CSS_FIELDS(ASSYS_ASSIGN)
 #undef ASSYS_ASSIGN
@@ -124,8 +124,8 @@ cv::Rect roiFromObject(const py::object& roi) {
     v[i] = py::reinterpret_steal<py::int_>(PyNumber_Index(entry.ptr())).cast<int>();
   }
   if (v[2] <= 0 || v[3] <= 0)
-    throw py::value_error("roi width and height must be positive, got (" + std::to_string(v[2]) +
-                          ", " + std::to_string(v[3]) + ")");
+    throw py::value_error("roi width and height must be positive, got (" + std::to_string(v[2]) + ", " +
+                          std::to_string(v[3]) + ")");
   return cv::Rect(v[0], v[1], v[2], v[3]);
 }
 
@@ -150,15 +150,16 @@ void register_corners(py::module_& m) {
   ASSYS_CSS_FIELDS(ASSYS_PROPERTY)
 #undef ASSYS_PROPERTY
   cls.def("to_dict", &paramsToDict, "All parameters as a dict (keyword arguments of CssParams).")
-      .def("validate",
-           [](const assys::CssParams& p) {
-             try {
-               p.validate();
-             } catch (const std::invalid_argument& e) {
-               throw py::value_error(e.what());
-             }
-           },
-           "Raise ValueError naming the first out-of-range parameter.")
+      .def(
+          "validate",
+          [](const assys::CssParams& p) {
+            try {
+              p.validate();
+            } catch (const std::invalid_argument& e) {
+              throw py::value_error(e.what());
+            }
+          },
+          "Raise ValueError naming the first out-of-range parameter.")
       .def("__repr__", &assys::CssParams::toString)
       .def("__eq__",
            [](const assys::CssParams& a, const py::object& b) {

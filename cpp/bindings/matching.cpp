@@ -38,8 +38,8 @@ void register_matching(py::module_& m) {
       .def("fundamental", &assys::ViewMatcher::fundamental, py::arg("i"), py::arg("j"))
       .def(
           "match",
-          [](const assys::ViewMatcher& self, const std::vector<RowMatrixX2d>& corners, const assys::MatchOptions& options,
-             bool undistort) {
+          [](const assys::ViewMatcher& self, const std::vector<RowMatrixX2d>& corners,
+             const assys::MatchOptions& options, bool undistort) {
             if (static_cast<int>(corners.size()) != self.numViews())
               throw py::value_error("need one corner array per camera: " + std::to_string(self.numViews()) +
                                     " cameras, " + std::to_string(corners.size()) + " arrays");

@@ -23,7 +23,8 @@ py::array_t<uint8_t> toArray(std::vector<uint8_t>&& data, const Eigen::Vector3i&
 }
 
 template <class T>
-py::array_t<T> gridOf(const assys::OccupancyGrid& g, T (*value)(const assys::OccupancyGrid&, int64_t, int), int c) {
+py::array_t<T> gridOf(const assys::OccupancyGrid& g, T (*value)(const assys::OccupancyGrid&, int64_t, int),
+                      int c) {
   const Eigen::Vector3i s = g.shape();
   py::array_t<T> out({s.x(), s.y(), s.z()});
   T* p = out.mutable_data();
@@ -46,10 +47,10 @@ py::tuple update(const assys::OccupancyGrid& g, const py::sequence& labels, cons
       throw py::value_error("labels[" + std::to_string(c) + "] must be a numpy uint8 array, got " +
                             std::string(py::str(py::type::of(item).attr("__name__"))));
     auto arr = py::reinterpret_borrow<py::array>(item);
-    if (!arr.dtype().is(py::dtype::of<uint8_t>()) || arr.ndim() != 2 ||
-        !(arr.flags() & py::array::c_style))
-      throw py::value_error("labels[" + std::to_string(c) + "] must be a C-contiguous uint8 HxW array, got dtype " +
-                            std::string(py::str(arr.dtype())) + " with " + std::to_string(arr.ndim()) + " dimensions");
+    if (!arr.dtype().is(py::dtype::of<uint8_t>()) || arr.ndim() != 2 || !(arr.flags() & py::array::c_style))
+      throw py::value_error(
+          "labels[" + std::to_string(c) + "] must be a C-contiguous uint8 HxW array, got dtype " +
+          std::string(py::str(arr.dtype())) + " with " + std::to_string(arr.ndim()) + " dimensions");
     mats.emplace_back(static_cast<int>(arr.shape(0)), static_cast<int>(arr.shape(1)), CV_8UC1,
                       const_cast<void*>(arr.data()));
     keep.push_back(arr);
@@ -92,8 +93,8 @@ py::tuple update(const assys::OccupancyGrid& g, const py::sequence& labels, cons
   timings["evidence"] = result.timings.evidence_ms;
   timings["clusters"] = result.timings.cluster_ms;
   timings["total"] = result.timings.total_ms;
-  return py::make_tuple(toArray(std::move(result.grid), g.shape()), toArray(std::move(result.evidence), g.shape()),
-                        clusters, timings);
+  return py::make_tuple(toArray(std::move(result.grid), g.shape()),
+                        toArray(std::move(result.evidence), g.shape()), clusters, timings);
 }
 
 }  // namespace
@@ -140,9 +141,12 @@ void register_occupancy(py::module_& m) {
           [](const assys::OccupancyGrid& g, int c) {
             checkCamera(g, c);
             return gridOf<int32_t>(
-                g, [](const assys::OccupancyGrid& gg, int64_t v, int cc) { return gg.squaredThreshold(cc, v); }, c);
+                g,
+                [](const assys::OccupancyGrid& gg, int64_t v, int cc) { return gg.squaredThreshold(cc, v); },
+                c);
           },
-          py::arg("camera"), "Squared-distance threshold per voxel (free iff D^2 > it), -1 where not in view.")
+          py::arg("camera"),
+          "Squared-distance threshold per voxel (free iff D^2 > it), -1 where not in view.")
       .def("update", &update, py::arg("labels"), py::arg("robot_capsules") = py::list(),
            "labels: one uint8 HxW array per camera -> (grid, evidence, clusters, timings_ms).");
 }

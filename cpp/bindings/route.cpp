@@ -28,8 +28,8 @@ class RouteView {
   py::tuple view(const assys::Vec3& p, const assys::Vec3& goal) const {
     const assys::GoverningView v = assys::governingView(model_, corner_ok_, p, goal, influence_, slack_);
     if (v.box < 0) return py::make_tuple(v.box, v.gap);
-    return py::make_tuple(v.box, v.gap, v.u[0], v.u[1], v.u[2], v.ug[0], v.ug[1], v.ug[2], v.half[0], v.half[1],
-                          v.half[2], v.line_gap, v.way_top, v.way_turn);
+    return py::make_tuple(v.box, v.gap, v.u[0], v.u[1], v.u[2], v.ug[0], v.ug[1], v.ug[2], v.half[0],
+                          v.half[1], v.half[2], v.line_gap, v.way_top, v.way_turn);
   }
 
   // (k, the 14 engine inputs in the planner's order): k = -1 without a governing box
@@ -74,7 +74,8 @@ void register_route(py::module_& m) {
            "(k, gap) when no box is within the influence distance (k = -1), else (k, gap, u (3), ug (3), "
            "grown half sizes (3), line_gap, way_top, way_turn); way_* are 0 unless line_gap < 0.")
       .def("inputs", &RouteView::inputs, py::arg("p"), py::arg("goal"),
-           "(k, ex, ey, ez, gap_px, gap_nx, gap_py, gap_ny, span_x, span_y, gap_top, gap_box, line_gap, way_top, "
+           "(k, ex, ey, ez, gap_px, gap_nx, gap_py, gap_ny, span_x, span_y, gap_top, gap_box, line_gap, "
+           "way_top, "
            "way_turn): the governing box (-1: none) and the engine inputs (assys/route.hpp engineInputs).")
       .def_property_readonly("corner_ok", &RouteView::cornerOk, "cornerReach of every box.");
 
@@ -92,9 +93,9 @@ void register_route(py::module_& m) {
   m.def(
       "quat_rotate_towards",
       [](py::handle q_arg, py::handle target_arg, double max_angle_rad) {
-        const assys::Quat r = assys::quatRotateTowards(assys_bindings::floatsArg<4>(q_arg, "q"),
-                                                       assys_bindings::floatsArg<3>(target_arg, "target_dir"),
-                                                       max_angle_rad);
+        const assys::Quat r =
+            assys::quatRotateTowards(assys_bindings::floatsArg<4>(q_arg, "q"),
+                                     assys_bindings::floatsArg<3>(target_arg, "target_dir"), max_angle_rad);
         const double row[4] = {r[0], r[1], r[2], r[3]};
         return assys_bindings::floatsTuple(row);
       },
@@ -117,9 +118,10 @@ void register_route(py::module_& m) {
         const std::vector<assys::Quat> quats = assys_bindings::floatsRows<4>(quats_arg, "quats");
         if (points.size() != quats.size() || points.empty())
           throw py::value_error("need one quaternion per point and at least one point, got " +
-                                std::to_string(quats.size()) + " quaternions for " + std::to_string(points.size()) +
-                                " points");
-        if (decimation < 1) throw py::value_error("decimation must be >= 1, got " + std::to_string(decimation));
+                                std::to_string(quats.size()) + " quaternions for " +
+                                std::to_string(points.size()) + " points");
+        if (decimation < 1)
+          throw py::value_error("decimation must be >= 1, got " + std::to_string(decimation));
         assys::PlanArrays a;
         {
           py::gil_scoped_release nogil;

@@ -12,10 +12,11 @@ namespace py = pybind11;
 void register_triangulation(py::module_& m) {
   m.def(
       "triangulate",
-      [](const std::vector<assys::CameraModel>& cameras, const std::vector<assys::RowMatrixX2d>& pixels, bool undistort) {
+      [](const std::vector<assys::CameraModel>& cameras, const std::vector<assys::RowMatrixX2d>& pixels,
+         bool undistort) {
         if (cameras.size() != pixels.size())
-          throw py::value_error("need one pixel array per camera, got " + std::to_string(pixels.size()) + " for " +
-                                std::to_string(cameras.size()) + " cameras");
+          throw py::value_error("need one pixel array per camera, got " + std::to_string(pixels.size()) +
+                                " for " + std::to_string(cameras.size()) + " cameras");
         assys::TriangulationResult r;
         {
           py::gil_scoped_release nogil;

@@ -96,7 +96,8 @@ Eigen::Vector2d normalizedToPixel(const Eigen::Matrix3d& K, const Eigen::Vector2
   return {K(0, 0) * xy.x() + K(0, 1) * xy.y() + K(0, 2), K(1, 1) * xy.y() + K(1, 2)};
 }
 
-void projectPoints(const CameraModel& cam, const Eigen::Ref<const Eigen::Matrix<double, -1, 3, Eigen::RowMajor>>& points_world,
+void projectPoints(const CameraModel& cam,
+                   const Eigen::Ref<const Eigen::Matrix<double, -1, 3, Eigen::RowMajor>>& points_world,
                    Eigen::Ref<Eigen::Matrix<double, -1, 2, Eigen::RowMajor>> pixels) {
   const Eigen::Index n = points_world.rows();
   for (Eigen::Index i = 0; i < n; ++i) {
@@ -110,8 +111,10 @@ void projectPoints(const CameraModel& cam, const Eigen::Ref<const Eigen::Matrix<
   }
 }
 
-int undistortPixels(const CameraModel& cam, const Eigen::Ref<const Eigen::Matrix<double, -1, 2, Eigen::RowMajor>>& distorted,
-                    Eigen::Ref<Eigen::Matrix<double, -1, 2, Eigen::RowMajor>> ideal, const UndistortOptions& options) {
+int undistortPixels(const CameraModel& cam,
+                    const Eigen::Ref<const Eigen::Matrix<double, -1, 2, Eigen::RowMajor>>& distorted,
+                    Eigen::Ref<Eigen::Matrix<double, -1, 2, Eigen::RowMajor>> ideal,
+                    const UndistortOptions& options) {
   int failures = 0;
   const Eigen::Index n = distorted.rows();
   for (Eigen::Index i = 0; i < n; ++i) {
@@ -131,7 +134,8 @@ int undistortPixels(const CameraModel& cam, const Eigen::Ref<const Eigen::Matrix
   return failures;
 }
 
-void distortPixels(const CameraModel& cam, const Eigen::Ref<const Eigen::Matrix<double, -1, 2, Eigen::RowMajor>>& ideal,
+void distortPixels(const CameraModel& cam,
+                   const Eigen::Ref<const Eigen::Matrix<double, -1, 2, Eigen::RowMajor>>& ideal,
                    Eigen::Ref<Eigen::Matrix<double, -1, 2, Eigen::RowMajor>> distorted) {
   const Eigen::Index n = ideal.rows();
   for (Eigen::Index i = 0; i < n; ++i) {
@@ -140,8 +144,8 @@ void distortPixels(const CameraModel& cam, const Eigen::Ref<const Eigen::Matrix<
   }
 }
 
-bool decomposeProjectionMatrix(const Eigen::Matrix<double, 3, 4>& P_in, Eigen::Matrix3d* K, Eigen::Matrix3d* R,
-                               Eigen::Vector3d* t) {
+bool decomposeProjectionMatrix(const Eigen::Matrix<double, 3, 4>& P_in, Eigen::Matrix3d* K,
+                               Eigen::Matrix3d* R, Eigen::Vector3d* t) {
   Eigen::Matrix<double, 3, 4> P = P_in;
   Eigen::Matrix3d M = P.leftCols<3>();
   const double det = M.determinant();

@@ -36,8 +36,10 @@ double quatAngle(const Quat& a, const Quat& b) {
 }
 
 Quat quatMul(const Quat& a, const Quat& b) {
-  return {a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3], a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
-          a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1], a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]};
+  return {a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+          a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+          a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+          a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]};
 }
 
 // Clamp of x to [-h, h] written as the Python conditional it replaces.
@@ -88,7 +90,8 @@ Vec3 toolZ(const Quat& q) {
   return {2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)};
 }
 
-double segmentBoxDistanceSquared(const Vec3& u, const Vec3& d, double hx, double hy, double hz, double* s_closest) {
+double segmentBoxDistanceSquared(const Vec3& u, const Vec3& d, double hx, double hy, double hz,
+                                 double* s_closest) {
   const double px = u[0], py = u[1], pz = u[2], dx = d[0], dy = d[1], dz = d[2];
   // breakpoints: the ends and where the segment crosses one of the six slab planes
   double bps[8] = {0.0, 1.0};
@@ -228,7 +231,8 @@ double ClearanceModel::boxClearance(const Vec3& p, const Quat& q) const {
   return best;
 }
 
-double ClearanceModel::minBoxClearance(const std::vector<Vec3>& points, const std::vector<Quat>& quats) const {
+double ClearanceModel::minBoxClearance(const std::vector<Vec3>& points,
+                                       const std::vector<Quat>& quats) const {
   // the exact minimum; the sphere lower bound skips poses that cannot beat the best so far
   double best = kInf;
   const size_t n = std::min(points.size(), quats.size());
@@ -258,7 +262,8 @@ std::pair<int, double> ClearanceModel::nearestBox(const Vec3& p) const {
   return {best, best_gap};
 }
 
-bool ClearanceModel::wholeMotionClear(int k, const Vec3& p0, const Vec3& p1, const Vec3& pm, double trans) const {
+bool ClearanceModel::wholeMotionClear(int k, const Vec3& p0, const Vec3& p1, const Vec3& pm,
+                                      double trans) const {
   // orientation-free sufficient tests: the whole capsule stays within trans/2 + L of the TCP
   // midpoint (boxes), no lower than the lower TCP minus L (floor), and the wrist within the
   // lever of the TCP segment, whose point farthest from the J1 axis is an end (reach)
@@ -269,8 +274,9 @@ bool ClearanceModel::wholeMotionClear(int k, const Vec3& p0, const Vec3& p1, con
   return far + wrist_lever_ <= workspace_.reach_mm && std::max(p0[2], p1[2]) + wrist_lever_ <= ceiling_;
 }
 
-MotionCertificate ClearanceModel::motionIsClear(const Vec3& p0, const Quat& q0, const Vec3& p1, const Quat& q1,
-                                                double resolution_mm, int max_evaluations) const {
+MotionCertificate ClearanceModel::motionIsClear(const Vec3& p0, const Quat& q0, const Vec3& p1,
+                                                const Quat& q1, double resolution_mm,
+                                                int max_evaluations) const {
   const Vec3 d = {p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]};
   const double trans = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
   double theta = quatAngle(q0, q1);
@@ -281,7 +287,8 @@ MotionCertificate ClearanceModel::motionIsClear(const Vec3& p0, const Quat& q0, 
   if (qr[0] < 0.0) qr = {-qr[0], -qr[1], -qr[2], -qr[3]};
   const double vn = std::sqrt(qr[1] * qr[1] + qr[2] * qr[2] + qr[3] * qr[3]);
   const Vec3 ax = vn > 0.0 ? Vec3{qr[1] / vn, qr[2] / vn, qr[3] / vn} : Vec3{0.0, 0.0, 1.0};
-  const Vec3 wxz = {ax[1] * z0[2] - ax[2] * z0[1], ax[2] * z0[0] - ax[0] * z0[2], ax[0] * z0[1] - ax[1] * z0[0]};
+  const Vec3 wxz = {ax[1] * z0[2] - ax[2] * z0[1], ax[2] * z0[0] - ax[0] * z0[2],
+                    ax[0] * z0[1] - ax[1] * z0[0]};
   const double wdz = ax[0] * z0[0] + ax[1] * z0[1] + ax[2] * z0[2];
   const double full = 2.0 * std::atan2(vn, qr[0]);
 
@@ -406,8 +413,10 @@ MotionCertificate ClearanceModel::translationIsClear(const Vec3& p0, const Vec3&
       const double bound = iv.ga + iv.sa * (t_star - iv.ta);
       if (bound >= 0.0) continue;
       evaluations += 1;
-      if (evaluations > 200 || (iv.tb - iv.ta) * trans < 1e-3) return {false, uncertifiable(constraintName(k), iv.ta)};
-      const double tm = std::min(std::max(t_star, iv.ta + 0.1 * (iv.tb - iv.ta)), iv.tb - 0.1 * (iv.tb - iv.ta));
+      if (evaluations > 200 || (iv.tb - iv.ta) * trans < 1e-3)
+        return {false, uncertifiable(constraintName(k), iv.ta)};
+      const double tm =
+          std::min(std::max(t_star, iv.ta + 0.1 * (iv.tb - iv.ta)), iv.tb - 0.1 * (iv.tb - iv.ta));
       double gm, sm;
       at(tm, gm, sm);
       if (gm < 0.0) return {false, violated(constraintName(k), "%.3f", tm, gm)};

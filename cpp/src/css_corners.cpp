@@ -24,17 +24,15 @@ bool finite(double v) { return std::isfinite(v); }
 void CssParams::validate() const {
   require(finite(canny_sigma) && canny_sigma >= 0.0 && canny_sigma <= 10.0,
           "canny_sigma must be in [0, 10] px, got " + std::to_string(canny_sigma));
-  require(finite(canny_high) && canny_high > 0.0 && canny_high <= 1.0,
-          "canny_high must be in (0, 1] (fraction of the maximum gradient), got " +
-              std::to_string(canny_high));
+  require(
+      finite(canny_high) && canny_high > 0.0 && canny_high <= 1.0,
+      "canny_high must be in (0, 1] (fraction of the maximum gradient), got " + std::to_string(canny_high));
   require(finite(canny_low) && canny_low >= 0.0 && canny_low <= canny_high,
           "canny_low must be in [0, canny_high], got " + std::to_string(canny_low));
   require(finite(canny_low_percentile) && canny_low_percentile >= 0.0 && canny_low_percentile < 1.0,
           "canny_low_percentile must be in [0, 1), got " + std::to_string(canny_low_percentile));
-  require(gap_size >= 1 && gap_size <= 10,
-          "gap_size must be in [1, 10] px, got " + std::to_string(gap_size));
-  require(finite(min_curve_length_ratio) && min_curve_length_ratio >= 0.0 &&
-              min_curve_length_ratio < 1.0,
+  require(gap_size >= 1 && gap_size <= 10, "gap_size must be in [1, 10] px, got " + std::to_string(gap_size));
+  require(finite(min_curve_length_ratio) && min_curve_length_ratio >= 0.0 && min_curve_length_ratio < 1.0,
           "min_curve_length_ratio must be in [0, 1), got " + std::to_string(min_curve_length_ratio));
   require(finite(loop_end_distance) && loop_end_distance >= 0.0,
           "loop_end_distance must be >= 0 px, got " + std::to_string(loop_end_distance));
@@ -61,32 +59,27 @@ void CssParams::validate() const {
           "subpixel_arm_skip must be in [0, 20] points, got " + std::to_string(subpixel_arm_skip));
   require(finite(subpixel_max_residual) && subpixel_max_residual > 0.0,
           "subpixel_max_residual must be > 0 px, got " + std::to_string(subpixel_max_residual));
-  require(subpixel_zero_zone >= 0 && subpixel_zero_zone < subpixel_half_window,
-          "subpixel_zero_zone must be in [0, subpixel_half_window), got " +
-              std::to_string(subpixel_zero_zone));
+  require(
+      subpixel_zero_zone >= 0 && subpixel_zero_zone < subpixel_half_window,
+      "subpixel_zero_zone must be in [0, subpixel_half_window), got " + std::to_string(subpixel_zero_zone));
   require(finite(subpixel_max_shift) && subpixel_max_shift > 0.0,
           "subpixel_max_shift must be > 0 px, got " + std::to_string(subpixel_max_shift));
 }
 
 std::string CssParams::toString() const {
   std::ostringstream s;
-  s << "CssParams(canny_sigma=" << canny_sigma << ", canny_high=" << canny_high
-    << ", canny_low=" << canny_low << ", canny_low_percentile=" << canny_low_percentile
-    << ", gap_size=" << gap_size
-    << ", min_curve_length_ratio=" << min_curve_length_ratio
-    << ", loop_end_distance=" << loop_end_distance << ", sigma=" << sigma
-    << ", gaussian_die_off=" << gaussian_die_off << ", curvature_quantum=" << curvature_quantum
-    << ", round_corner_ratio=" << round_corner_ratio << ", max_corner_angle=" << max_corner_angle
-    << ", endpoints=" << (endpoints ? "True" : "False")
+  s << "CssParams(canny_sigma=" << canny_sigma << ", canny_high=" << canny_high << ", canny_low=" << canny_low
+    << ", canny_low_percentile=" << canny_low_percentile << ", gap_size=" << gap_size
+    << ", min_curve_length_ratio=" << min_curve_length_ratio << ", loop_end_distance=" << loop_end_distance
+    << ", sigma=" << sigma << ", gaussian_die_off=" << gaussian_die_off
+    << ", curvature_quantum=" << curvature_quantum << ", round_corner_ratio=" << round_corner_ratio
+    << ", max_corner_angle=" << max_corner_angle << ", endpoints=" << (endpoints ? "True" : "False")
     << ", endpoint_min_distance=" << endpoint_min_distance
-    << ", t_junctions=" << (t_junctions ? "True" : "False")
-    << ", t_junction_radius=" << t_junction_radius
-    << ", subpixel=" << (subpixel ? "True" : "False")
-    << ", subpixel_arm_length=" << subpixel_arm_length
-    << ", subpixel_arm_skip=" << subpixel_arm_skip
-    << ", subpixel_max_residual=" << subpixel_max_residual
-    << ", subpixel_half_window=" << subpixel_half_window
-    << ", subpixel_zero_zone=" << subpixel_zero_zone << ", subpixel_max_shift=" << subpixel_max_shift << ")";
+    << ", t_junctions=" << (t_junctions ? "True" : "False") << ", t_junction_radius=" << t_junction_radius
+    << ", subpixel=" << (subpixel ? "True" : "False") << ", subpixel_arm_length=" << subpixel_arm_length
+    << ", subpixel_arm_skip=" << subpixel_arm_skip << ", subpixel_max_residual=" << subpixel_max_residual
+    << ", subpixel_half_window=" << subpixel_half_window << ", subpixel_zero_zone=" << subpixel_zero_zone
+    << ", subpixel_max_shift=" << subpixel_max_shift << ")";
   return s.str();
 }
 
@@ -94,8 +87,8 @@ std::string CssParams::toString() const {
 
 namespace {
 
-void edgesWithGradient(const cv::Mat& grey, const CssParams& params, cv::Mat& edges,
-                       cv::Mat& dx, cv::Mat& dy) {
+void edgesWithGradient(const cv::Mat& grey, const CssParams& params, cv::Mat& edges, cv::Mat& dx,
+                       cv::Mat& dy) {
   cv::Mat smoothed;
   CV_Assert(grey.type() == CV_8UC1);
   // canny_sigma is the total smoothing scale of MATLAB's derivative-of-Gaussian filters; the
@@ -103,8 +96,8 @@ void edgesWithGradient(const cv::Mat& grey, const CssParams& params, cv::Mat& ed
   const double gauss_sigma = std::sqrt(std::max(0.0, params.canny_sigma * params.canny_sigma - 0.5));
   if (gauss_sigma > 0.0) {
     const int radius = std::max(1, static_cast<int>(std::ceil(3.0 * gauss_sigma)));
-    cv::GaussianBlur(grey, smoothed, cv::Size(2 * radius + 1, 2 * radius + 1), gauss_sigma,
-                     gauss_sigma, cv::BORDER_REPLICATE);
+    cv::GaussianBlur(grey, smoothed, cv::Size(2 * radius + 1, 2 * radius + 1), gauss_sigma, gauss_sigma,
+                     cv::BORDER_REPLICATE);
   } else {
     smoothed = grey;
   }
@@ -138,8 +131,8 @@ void edgesWithGradient(const cv::Mat& grey, const CssParams& params, cv::Mat& ed
   if (params.canny_low_percentile > 0.0 && !sample.empty()) {
     // Deviation: the reference's low threshold 0 lets every gradient ridge connected to a strong
     // edge through, which floods textured regions with spurs (and makes Canny 5x slower).
-    const size_t k = std::min(sample.size() - 1,
-                              static_cast<size_t>(params.canny_low_percentile * sample.size()));
+    const size_t k =
+        std::min(sample.size() - 1, static_cast<size_t>(params.canny_low_percentile * sample.size()));
     std::nth_element(sample.begin(), sample.begin() + k, sample.end());
     low = std::max(low, std::min(high, std::sqrt(static_cast<double>(sample[k]))));
   }
@@ -159,8 +152,8 @@ void detectEdgesCss(const cv::Mat& grey, const CssParams& params, cv::Mat& edges
 
 // ---------------------------------------------------------------- stage 2: curves
 
-void traceEdgeCurves(const cv::Mat& edges, int gap_size, double min_length,
-                     double loop_end_distance, EdgeCurves& curves) {
+void traceEdgeCurves(const cv::Mat& edges, int gap_size, double min_length, double loop_end_distance,
+                     EdgeCurves& curves) {
   if (edges.type() != CV_8UC1) throw std::invalid_argument("traceEdgeCurves: edges must be CV_8UC1");
   if (gap_size < 1) throw std::invalid_argument("traceEdgeCurves: gap_size must be >= 1");
   curves.points.clear();
@@ -337,8 +330,8 @@ void curvatureExtrema(const std::vector<double>& curvature, std::vector<int>& ex
   if (extrema.size() % 2 == 0) extrema.push_back(n - 1);
 }
 
-void rejectRoundCorners(const std::vector<double>& curvature, const std::vector<int>& extrema,
-                        double ratio, std::vector<int>& corners) {
+void rejectRoundCorners(const std::vector<double>& curvature, const std::vector<int>& extrema, double ratio,
+                        std::vector<int>& corners) {
   corners.clear();
   const int count = static_cast<int>(extrema.size());
   for (int j = 1; j + 1 < count; j += 2) {
@@ -373,8 +366,8 @@ cv::Point2d armTangent(At at, int len) {
     p2 = at((len + 1) / 2 - 1);  // MATLAB ceil(L/2), 1-based
     p3 = pl;
   } else {
-    p2 = at((len + 2) / 3 - 1);          // ceil(L/3)
-    p3 = at((2 * len + 2) / 3 - 1);      // ceil(2L/3)
+    p2 = at((len + 2) / 3 - 1);      // ceil(L/3)
+    p3 = at((2 * len + 2) / 3 - 1);  // ceil(2L/3)
   }
   const double cross = (p1.x - p2.x) * (p1.y - p3.y) - (p1.x - p3.x) * (p1.y - p2.y);
   if (std::abs(cross) < 1e-8) return pl - p1;  // straight arm: the chord
@@ -430,9 +423,8 @@ void rejectObtuseCorners(const std::vector<cv::Point2d>& smoothed, double max_an
   }
 }
 
-void detectCurveCorners(const cv::Point* points, int n, bool closed,
-                        const std::vector<double>& kernel, const CssParams& params,
-                        CurveWorkspace& work, std::vector<int>& corner_indices) {
+void detectCurveCorners(const cv::Point* points, int n, bool closed, const std::vector<double>& kernel,
+                        const CssParams& params, CurveWorkspace& work, std::vector<int>& corner_indices) {
   corner_indices.clear();
   const int w = static_cast<int>(kernel.size() / 2);
   if (n <= w) return;  // the reference skips curves not longer than the kernel half-width
@@ -466,12 +458,10 @@ constexpr double kJunctionSnapRadius = 3.0;
 
 // Awrangjeb & Lu style T-junctions: open-curve ends touching another curve (or a far part of
 // their own curve). Returns the junction points in ROI pixels.
-std::vector<cv::Point2d> findTJunctions(const EdgeCurves& curves, cv::Size size, int gap,
-                                        double radius) {
+std::vector<cv::Point2d> findTJunctions(const EdgeCurves& curves, cv::Size size, int gap, double radius) {
   std::vector<cv::Point2d> junctions;
   cv::Mat index(size, CV_32SC1, cv::Scalar(-1));
-  for (int i = 0; i < static_cast<int>(curves.points.size()); ++i)
-    index.at<int>(curves.points[i]) = i;
+  for (int i = 0; i < static_cast<int>(curves.points.size()); ++i) index.at<int>(curves.points[i]) = i;
   const int r = static_cast<int>(std::floor(radius));
   const double r_sq = radius * radius + 1e-9;
   const int min_separation = 2 * (r + gap) + 1;
@@ -540,16 +530,18 @@ std::vector<cv::Point2d> detectCornersCss(const cv::Mat& image, const CssParams&
   params.validate();
   if (image.empty()) return {};
   if (image.depth() != CV_8U || (image.channels() != 1 && image.channels() != 3))
-    throw std::invalid_argument("detectCornersCss: image must be 8-bit grey (CV_8UC1) or BGR "
-                                "(CV_8UC3), got type " + std::to_string(image.type()));
+    throw std::invalid_argument(
+        "detectCornersCss: image must be 8-bit grey (CV_8UC1) or BGR "
+        "(CV_8UC3), got type " +
+        std::to_string(image.type()));
   cv::Rect window(0, 0, image.cols, image.rows);
   if (roi != cv::Rect()) {
-    if (roi.width <= 0 || roi.height <= 0 || roi.x < 0 || roi.y < 0 ||
-        roi.x + roi.width > image.cols || roi.y + roi.height > image.rows) {
+    if (roi.width <= 0 || roi.height <= 0 || roi.x < 0 || roi.y < 0 || roi.x + roi.width > image.cols ||
+        roi.y + roi.height > image.rows) {
       std::ostringstream s;
       s << "detectCornersCss: roi (x=" << roi.x << ", y=" << roi.y << ", width=" << roi.width
-        << ", height=" << roi.height << ") must have a positive size and lie inside the "
-        << image.cols << "x" << image.rows << " image";
+        << ", height=" << roi.height << ") must have a positive size and lie inside the " << image.cols << "x"
+        << image.rows << " image";
       throw std::invalid_argument(s.str());
     }
     window = roi;
@@ -570,8 +562,7 @@ std::vector<cv::Point2d> detectCornersCss(const cv::Mat& image, const CssParams&
 std::vector<cv::Point2d> detectCornersFromEdges(const cv::Mat& edges, const CssParams& params) {
   params.validate();
   if (edges.empty()) return {};
-  if (edges.type() != CV_8UC1)
-    throw std::invalid_argument("detectCornersFromEdges: edges must be CV_8UC1");
+  if (edges.type() != CV_8UC1) throw std::invalid_argument("detectCornersFromEdges: edges must be CV_8UC1");
   return cornersFromEdges(edges, params, nullptr, nullptr, nullptr);
 }
 
@@ -583,8 +574,7 @@ std::vector<cv::Point2d> cornersFromEdges(const cv::Mat& edges, const CssParams&
                                           const cv::Mat* dy_image) {
   const cv::Size size = edges.size();
   EdgeCurves curves;
-  traceEdgeCurves(edges, params.gap_size,
-                  (size.height + size.width) * params.min_curve_length_ratio,
+  traceEdgeCurves(edges, params.gap_size, (size.height + size.width) * params.min_curve_length_ratio,
                   params.loop_end_distance, curves);
 
   const std::vector<double> kernel = curveGaussianKernel(params.sigma, params.gaussian_die_off);
@@ -606,8 +596,7 @@ std::vector<cv::Point2d> cornersFromEdges(const cv::Mat& edges, const CssParams&
       corners.emplace_back(pts[i].x, pts[i].y);
       // Arms end at the neighbouring corners (around the loop for closed curves).
       int back = k > 0 ? i - indices[k - 1] : (closed && count > 1 ? i + n - indices[count - 1] : i);
-      int ahead = k + 1 < count ? indices[k + 1] - i
-                                : (closed && count > 1 ? indices[0] + n - i : n - 1 - i);
+      int ahead = k + 1 < count ? indices[k + 1] - i : (closed && count > 1 ? indices[0] + n - i : n - 1 - i);
       if (closed && count == 1) back = ahead = n / 2;
       origins.push_back({c, i, back, ahead});
     }
@@ -632,8 +621,7 @@ std::vector<cv::Point2d> cornersFromEdges(const cv::Mat& edges, const CssParams&
   if (params.endpoints) {
     // Deviation: the reference adds no end point when no curvature corner was found at all.
     cv::Mat index(size, CV_32SC1, cv::Scalar(-1));
-    for (int i = 0; i < static_cast<int>(curves.points.size()); ++i)
-      index.at<int>(curves.points[i]) = i;
+    for (int i = 0; i < static_cast<int>(curves.points.size()); ++i) index.at<int>(curves.points[i]) = i;
     for (int c = 0; c < curves.size(); ++c) {
       if (curves.closed[c]) continue;
       for (int e : {curves.begin[c], curves.begin[c + 1] - 1}) {
@@ -658,7 +646,10 @@ std::vector<cv::Point2d> cornersFromEdges(const cv::Mat& edges, const CssParams&
         o = origins.size();
         for (size_t k = 0; k < origins.size(); ++k) {
           const cv::Point q = curves.curve(origins[k].curve)[origins[k].index];
-          if (q.x == corners[i].x && q.y == corners[i].y) { o = k; break; }
+          if (q.x == corners[i].x && q.y == corners[i].y) {
+            o = k;
+            break;
+          }
         }
         if (o == origins.size()) continue;
       }
@@ -666,8 +657,8 @@ std::vector<cv::Point2d> cornersFromEdges(const cv::Mat& edges, const CssParams&
       cv::Point2d refined;
       if (params.subpixel_arm_length > 0 &&
           refineCornerByEdgeLines(curves.curve(org.curve), curves.length(org.curve),
-                                  curves.closed[org.curve] != 0, org.index, org.back_limit,
-                                  org.ahead_limit, dx, dy, params, refined) &&
+                                  curves.closed[org.curve] != 0, org.index, org.back_limit, org.ahead_limit,
+                                  dx, dy, params, refined) &&
           squaredDistance(refined, corners[i]) <= max_sq) {
         corners[i] = refined;
       } else {

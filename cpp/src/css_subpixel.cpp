@@ -69,10 +69,9 @@ Line fitLine(const std::vector<cv::Point2d>& pts) {
 }  // namespace
 
 bool refineCornerByEdgeLines(const cv::Point* curve, int n, bool closed, int index, int back_limit,
-                             int ahead_limit, const cv::Mat& dx, const cv::Mat& dy,
-                             const CssParams& params, cv::Point2d& refined) {
-  if (n <= 0 || index < 0 || index >= n || dx.type() != CV_16SC1 || dy.type() != CV_16SC1)
-    return false;
+                             int ahead_limit, const cv::Mat& dx, const cv::Mat& dy, const CssParams& params,
+                             cv::Point2d& refined) {
+  if (n <= 0 || index < 0 || index >= n || dx.type() != CV_16SC1 || dy.type() != CV_16SC1) return false;
   thread_local std::vector<cv::Point2d> arm;
   Line lines[2];
   for (int side = 0; side < 2; ++side) {

@@ -31,13 +31,15 @@ Eigen::Vector3d epipolarLine(const Eigen::Matrix3d& F, const Eigen::Vector2d& po
   return l / n;
 }
 
-void computeEpipolarLines(const Eigen::Matrix3d& F, const Eigen::Ref<const Eigen::Matrix<double, -1, 2, Eigen::RowMajor>>& points,
+void computeEpipolarLines(const Eigen::Matrix3d& F,
+                          const Eigen::Ref<const Eigen::Matrix<double, -1, 2, Eigen::RowMajor>>& points,
                           Eigen::Ref<Eigen::Matrix<double, -1, 3, Eigen::RowMajor>> lines) {
-  for (Eigen::Index i = 0; i < points.rows(); ++i) lines.row(i) = epipolarLine(F, points.row(i).transpose()).transpose();
+  for (Eigen::Index i = 0; i < points.rows(); ++i)
+    lines.row(i) = epipolarLine(F, points.row(i).transpose()).transpose();
 }
 
-bool intersectLines(const Eigen::Vector3d& l1, const Eigen::Vector3d& l2, Eigen::Vector2d* point, double* sin_angle,
-                    double min_sin_angle) {
+bool intersectLines(const Eigen::Vector3d& l1, const Eigen::Vector3d& l2, Eigen::Vector2d* point,
+                    double* sin_angle, double min_sin_angle) {
   const Eigen::Vector3d x = l1.cross(l2);
   // For normalized lines |x.z| = |a1 b2 - a2 b1| = |sin(angle)|.
   const double s = std::abs(x.z()) / (std::hypot(l1.x(), l1.y()) * std::hypot(l2.x(), l2.y()));

@@ -66,7 +66,8 @@ std::vector<ViewMatch> ViewMatcher::match(const std::vector<RowMatrixX2d>& corne
   return matchIdeal(ideal, options);
 }
 
-std::vector<ViewMatch> ViewMatcher::matchIdeal(const std::vector<RowMatrixX2d>& pts, const MatchOptions& o) const {
+std::vector<ViewMatch> ViewMatcher::matchIdeal(const std::vector<RowMatrixX2d>& pts,
+                                               const MatchOptions& o) const {
   const int n = numViews();
   if (static_cast<int>(pts.size()) != n) throw std::invalid_argument("one corner array per camera needed");
   if (!(o.tol_px > 0)) throw std::invalid_argument("tol_px must be > 0");
@@ -136,7 +137,8 @@ std::vector<ViewMatch> ViewMatcher::matchIdeal(const std::vector<RowMatrixX2d>& 
               }
             }
             if (best < 0) continue;
-            if (within > 1 && second_d < std::max(o.ambiguity_ratio * best_d, best_d + o.ambiguity_margin_px)) continue;
+            if (within > 1 && second_d < std::max(o.ambiguity_ratio * best_d, best_d + o.ambiguity_margin_px))
+              continue;
             h.index[k] = best;
             ++count;
           }

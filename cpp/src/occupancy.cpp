@@ -26,7 +26,9 @@ constexpr uint8_t kLabelForeground = 1;
 constexpr int64_t kMaxVoxels = int64_t(1) << 28;
 
 using Clock = std::chrono::steady_clock;
-double msSince(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+double msSince(Clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
 
 std::string vecString(const Eigen::Vector3d& v) {
   return "(" + std::to_string(v.x()) + ", " + std::to_string(v.y()) + ", " + std::to_string(v.z()) + ")";
@@ -68,8 +70,8 @@ int bitsFor(uint64_t max_value) {  // bits to hold 0..max_value
 // Row minimum of the separable Euclidean distance transform: out[x] = min over |dx| <= radius of
 // h[x + dx] + dx^2, where h is padded by `radius` on both sides. Compiled for AVX2 and a plain
 // baseline, chosen at load time; the loop over x vectorises (16-bit lanes).
-__attribute__((target_clones("avx2", "default")))
-void rowMinimum(const uint16_t* h, int lo, int hi, int radius, uint16_t* out) {
+__attribute__((target_clones("avx2", "default"))) void rowMinimum(const uint16_t* h, int lo, int hi,
+                                                                  int radius, uint16_t* out) {
   for (int x = lo; x <= hi; ++x) out[x] = h[x];
   for (int dx = 1; dx <= radius; ++dx) {
     const uint16_t c = static_cast<uint16_t>(dx * dx);
@@ -114,8 +116,9 @@ int squaredDistanceToNotFree(const cv::Mat& labels, int camera, int S, std::vect
     if (bad & ~3u) {
       for (int x = 0; x < W; ++x)
         if (l[x] > 3)
-          throw std::invalid_argument("labels[" + std::to_string(camera) + "] has value " + std::to_string(l[x]) +
-                                      " at (x=" + std::to_string(x) + ", y=" + std::to_string(y) +
+          throw std::invalid_argument("labels[" + std::to_string(camera) + "] has value " +
+                                      std::to_string(l[x]) + " at (x=" + std::to_string(x) +
+                                      ", y=" + std::to_string(y) +
                                       "); expected 0 BACKGROUND, 1 FOREGROUND, 2 SHADOW or 3 UNKNOWN");
     }
     if (gprev) {
@@ -284,7 +287,8 @@ OccupancyGrid::OccupancyGrid(std::vector<CameraModel> cameras, const OccupancyCo
             }
           if (!corners_ok) continue;
           const double px = std::floor(u.x() + 0.5), py = std::floor(u.y() + 0.5);
-          const double T = std::sqrt(r2) + config_.margin_px + std::sqrt(0.5) + std::hypot(u.x() - px, u.y() - py) + 1e-9;
+          const double T =
+              std::sqrt(r2) + config_.margin_px + std::sqrt(0.5) + std::hypot(u.x() - px, u.y() - py) + 1e-9;
           if (!(T <= kMaxDiscPx)) continue;
           const double k = std::floor(T);
           if (px - k < 0 || py - k < 0 || px + k > cam.width - 1 || py + k > cam.height - 1) continue;
@@ -407,7 +411,8 @@ OccupancyGrid::OccupancyGrid(std::vector<CameraModel> cameras, const OccupancyCo
     for (int sx = 0; sx < sub_blocks_.x(); ++sx)
       for (int sy = 0; sy < sub_blocks_.y(); ++sy)
         for (int sz = 0; sz < sub_blocks_.z(); ++sz) {
-          const int x1 = std::min(nx, 2 * sx + 2), y1 = std::min(ny, 2 * sy + 2), z1 = std::min(nz, 2 * sz + 2);
+          const int x1 = std::min(nx, 2 * sx + 2), y1 = std::min(ny, 2 * sy + 2),
+                    z1 = std::min(nz, 2 * sz + 2);
           double sum_x = 0, sum_y = 0;
           int n = 0;
           bool all_in_view = true;
@@ -452,19 +457,21 @@ void OccupancyGrid::update(const std::vector<cv::Mat>& labels, const std::vector
                            OccupancyResult* result) const {
   const auto t_start = Clock::now();
   if (labels.size() != cameras_.size())
-    throw std::invalid_argument("expected " + std::to_string(cameras_.size()) + " label images (one per camera), got " +
-                                std::to_string(labels.size()));
+    throw std::invalid_argument("expected " + std::to_string(cameras_.size()) +
+                                " label images (one per camera), got " + std::to_string(labels.size()));
   for (size_t c = 0; c < labels.size(); ++c) {
     const cv::Mat& l = labels[c];
     if (l.type() != CV_8UC1 || l.rows != cameras_[c].height || l.cols != cameras_[c].width)
-      throw std::invalid_argument("labels[" + std::to_string(c) + "] must be uint8 " + std::to_string(cameras_[c].height) +
-                                  "x" + std::to_string(cameras_[c].width) + " (the camera's size), got type " +
-                                  std::to_string(l.type()) + " " + std::to_string(l.rows) + "x" + std::to_string(l.cols));
+      throw std::invalid_argument(
+          "labels[" + std::to_string(c) + "] must be uint8 " + std::to_string(cameras_[c].height) + "x" +
+          std::to_string(cameras_[c].width) + " (the camera's size), got type " + std::to_string(l.type()) +
+          " " + std::to_string(l.rows) + "x" + std::to_string(l.cols));
   }
   for (size_t i = 0; i < capsules.size(); ++i) {
     const RobotCapsule& k = capsules[i];
     if (!k.p0_mm.allFinite() || !k.p1_mm.allFinite() || !(std::isfinite(k.radius_mm) && k.radius_mm >= 0))
-      throw std::invalid_argument("robot capsule " + std::to_string(i) + " must have finite ends and a radius >= 0");
+      throw std::invalid_argument("robot capsule " + std::to_string(i) +
+                                  " must have finite ends and a radius >= 0");
   }
   const int nx = shape_.x(), ny = shape_.y(), nz = shape_.z();
   OccupancyTimings& tm = result->timings;
@@ -506,7 +513,8 @@ void OccupancyGrid::update(const std::vector<cv::Mat>& labels, const std::vector
         }
       }
       squaredDistanceToNotFree(pooled, static_cast<int>(c), block_saturation_, &g, &pad, &d2_pooled[c]);
-      squaredDistanceToNotFree(pooled_free, static_cast<int>(c), reject_saturation_, &g, &pad, &d2_pooled_free[c]);
+      squaredDistanceToNotFree(pooled_free, static_cast<int>(c), reject_saturation_, &g, &pad,
+                               &d2_pooled_free[c]);
     }
   }
   tm.distance_ms = msSince(t0);
@@ -523,7 +531,8 @@ void OccupancyGrid::update(const std::vector<cv::Mat>& labels, const std::vector
     Eigen::Vector3i i0, i1;
     for (int k = 0; k < 3; ++k) {
       i0[k] = static_cast<int>(std::max(0.0, std::ceil((lo[k] - config_.min_mm[k]) / s - 0.5)));
-      i1[k] = static_cast<int>(std::min(double(shape_[k] - 1), std::floor((hi[k] - config_.min_mm[k]) / s - 0.5)));
+      i1[k] = static_cast<int>(
+          std::min(double(shape_[k] - 1), std::floor((hi[k] - config_.min_mm[k]) / s - 0.5)));
     }
     const Eigen::Vector3d d = cap.p1_mm - cap.p0_mm;
     const double dd = d.squaredNorm();
@@ -641,7 +650,8 @@ void OccupancyGrid::update(const std::vector<cv::Mat>& labels, const std::vector
     for (int ix = 0; ix < nx; ++ix)
       for (int iy = 0; iy < ny; ++iy) {
         const int64_t base = flatIndex(ix, iy, 0);
-        const uint8_t* bf = block_free.data() + (int64_t(ix / kBlock) * blocks_.y() + iy / kBlock) * blocks_.z();
+        const uint8_t* bf =
+            block_free.data() + (int64_t(ix / kBlock) * blocks_.y() + iy / kBlock) * blocks_.z();
         for (int bz = 0; bz < blocks_.z();) {
           if (bf[bz] == 2) {
             ++bz;
@@ -665,10 +675,12 @@ void OccupancyGrid::update(const std::vector<cv::Mat>& labels, const std::vector
           const int64_t sb_col = (int64_t(ix / 2) * sub_blocks_.y() + iy / 2) * sub_blocks_.z();
           for (int sz = bz * kBlock / 2; sz < (z1 + 1) / 2; ++sz) {
             uint8_t& known = sub_state[sb_col + sz];
-            if (known == 0) known = (narrow ? testSubBlock(dists8, sb_col + sz) : testSubBlock(dists, sb_col + sz)) ? 1 : 2;
+            if (known == 0)
+              known = (narrow ? testSubBlock(dists8, sb_col + sz) : testSubBlock(dists, sb_col + sz)) ? 1 : 2;
             const int za = 2 * sz, zb = std::min(z1, 2 * sz + 2);
             if (known == 1) {
-              for (int iz = za; iz < zb; ++iz) st[base + iz] = st[base + iz] == kOccupied ? kFree : st[base + iz];
+              for (int iz = za; iz < zb; ++iz)
+                st[base + iz] = st[base + iz] == kOccupied ? kFree : st[base + iz];
             } else if (narrow) {
               testVoxels(dists8, base, za, zb);
             } else {
@@ -698,7 +710,8 @@ void OccupancyGrid::update(const std::vector<cv::Mat>& labels, const std::vector
       if (!p) break;
       const uint8_t* q = p;
       while (q < end && *q == kOccupied) ++q;
-      runs.push_back({static_cast<int32_t>(p - st), static_cast<int32_t>(q - st - 1), static_cast<int32_t>(col), false});
+      runs.push_back(
+          {static_cast<int32_t>(p - st), static_cast<int32_t>(q - st - 1), static_cast<int32_t>(col), false});
       p = q;
     }
   }
@@ -750,8 +763,10 @@ void OccupancyGrid::update(const std::vector<cv::Mat>& labels, const std::vector
         // skips an adjacent pair (|z gap| <= 1 counts as adjacent: 26-connectivity).
         while (i < a1 && j < j1) {
           if (runs[i].z0 <= runs[j].z1 + 1 && runs[j].z0 <= runs[i].z1 + 1) uf.unite(i, j);
-          if (runs[i].z1 < runs[j].z1) ++i;
-          else ++j;
+          if (runs[i].z1 < runs[j].z1)
+            ++i;
+          else
+            ++j;
         }
       }
     }
@@ -814,8 +829,8 @@ void OccupancyGrid::update(const std::vector<cv::Mat>& labels, const std::vector
       const double x0 = double(i) * s, x1 = double(i + 1) * s;
       const double y0 = double(rows[k][i].first - cl.index_min.y()) * s;
       const double y1 = double(rows[k][i].second + 1 - cl.index_min.y()) * s;
-      for (const Eigen::Vector2d& q : {Eigen::Vector2d(x0, y0), Eigen::Vector2d(x1, y0), Eigen::Vector2d(x0, y1),
-                                       Eigen::Vector2d(x1, y1)}) {
+      for (const Eigen::Vector2d& q : {Eigen::Vector2d(x0, y0), Eigen::Vector2d(x1, y0),
+                                       Eigen::Vector2d(x0, y1), Eigen::Vector2d(x1, y1)}) {
         exact.push_back(q);
         pts.emplace_back(static_cast<float>(q.x()), static_cast<float>(q.y()));
       }
@@ -841,8 +856,10 @@ void OccupancyGrid::update(const std::vector<cv::Mat>& labels, const std::vector
     constexpr double kPad = 1e-6;  // mm: corners exactly on the faces stay inside after rounding
     amin -= kPad, bmin -= kPad, amax += kPad, bmax += kPad;
     const double am = 0.5 * (amin + amax), bm = 0.5 * (bmin + bmax);
-    const double ox = config_.min_mm.x() + cl.index_min.x() * s, oy = config_.min_mm.y() + cl.index_min.y() * s;
-    const double z0 = config_.min_mm.z() + cl.index_min.z() * s, z1 = config_.min_mm.z() + (cl.index_max.z() + 1) * s;
+    const double ox = config_.min_mm.x() + cl.index_min.x() * s,
+                 oy = config_.min_mm.y() + cl.index_min.y() * s;
+    const double z0 = config_.min_mm.z() + cl.index_min.z() * s,
+                 z1 = config_.min_mm.z() + (cl.index_max.z() + 1) * s;
     cl.box_center_mm = Eigen::Vector3d(ox + am * ct - bm * st, oy + am * st + bm * ct, 0.5 * (z0 + z1));
     cl.box_size_mm = Eigen::Vector3d(amax - amin, bmax - bmin, z1 - z0 + 2 * kPad);
     cl.box_yaw_deg = theta * deg;

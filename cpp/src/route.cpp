@@ -60,8 +60,8 @@ double taut(const std::array<double, 2>* pts, int n, double turn_sign) {
   return length;
 }
 
-double aroundCcw(double u0, double u1, double g0, double g1, double hx, double hy, const std::array<bool, 4>& ok,
-                 const std::array<double, 4>& corner_angles) {
+double aroundCcw(double u0, double u1, double g0, double g1, double hx, double hy,
+                 const std::array<bool, 4>& ok, const std::array<double, 4>& corner_angles) {
   const std::array<std::array<double, 2>, 4> corners = {{{hx, -hy}, {hx, hy}, {-hx, hy}, {-hx, -hy}}};
   const double a_u = std::atan2(u1, u0);
   const double sweep = pythonMod(std::atan2(g1, g0) - a_u, kTwoPi);
@@ -220,13 +220,14 @@ GoverningView governingView(const ClearanceModel& model, const std::vector<std::
 
 std::array<double, 14> engineInputs(const GoverningView& v, const Vec3& p, const Vec3& goal, double far_mm) {
   if (v.box < 0)
-    return {goal[0] - p[0], goal[1] - p[1], goal[2] - p[2], far_mm, far_mm, far_mm, far_mm, far_mm, far_mm, far_mm,
-            far_mm, far_mm, 0.0, 0.0};
+    return {goal[0] - p[0], goal[1] - p[1], goal[2] - p[2], far_mm, far_mm, far_mm, far_mm,
+            far_mm,         far_mm,         far_mm,         far_mm, far_mm, 0.0,    0.0};
   const Vec3& u = v.u;
   const Vec3& g = v.ug;
   const double hx = v.half[0], hy = v.half[1], hz = v.half[2];
-  return {g[0] - u[0], g[1] - u[1], g[2] - u[2], u[0] - hx, -u[0] - hx, u[1] - hy, -u[1] - hy,
-          std::fabs(u[0]) - hx, std::fabs(u[1]) - hy, u[2] - hz, v.gap, v.line_gap, v.way_top, v.way_turn};
+  return {
+      g[0] - u[0],          g[1] - u[1],          g[2] - u[2], u[0] - hx, -u[0] - hx, u[1] - hy, -u[1] - hy,
+      std::fabs(u[0]) - hx, std::fabs(u[1]) - hy, u[2] - hz,   v.gap,     v.line_gap, v.way_top, v.way_turn};
 }
 
 Quat quatRotateTowards(const Quat& q, const Vec3& t, double max_angle_rad) {
@@ -254,8 +255,10 @@ Quat quatRotateTowards(const Quat& q, const Vec3& t, double max_angle_rad) {
     r = {std::cos(turn / 2.0), cx * s, cy * s, cz * s};
   }
   // quat_mul(r, q)
-  return {r[0] * q[0] - r[1] * q[1] - r[2] * q[2] - r[3] * q[3], r[0] * q[1] + r[1] * q[0] + r[2] * q[3] - r[3] * q[2],
-          r[0] * q[2] - r[1] * q[3] + r[2] * q[0] + r[3] * q[1], r[0] * q[3] + r[1] * q[2] - r[2] * q[1] + r[3] * q[0]};
+  return {r[0] * q[0] - r[1] * q[1] - r[2] * q[2] - r[3] * q[3],
+          r[0] * q[1] + r[1] * q[0] + r[2] * q[3] - r[3] * q[2],
+          r[0] * q[2] - r[1] * q[3] + r[2] * q[0] + r[3] * q[1],
+          r[0] * q[3] + r[1] * q[2] - r[2] * q[1] + r[3] * q[0]};
 }
 
 bool sameStraightMotion(const std::vector<Vec3>& points, const std::vector<Quat>& quats, int i, int j) {
@@ -332,8 +335,8 @@ Vec3 rotvecDeg(const Quat& q0, const Quat& q1) {
   return {k * qd[1], k * qd[2], k * qd[3]};
 }
 
-PlanArrays planArrays(const ClearanceModel& model, const std::vector<Vec3>& points, const std::vector<Quat>& quats,
-                      int decimation) {
+PlanArrays planArrays(const ClearanceModel& model, const std::vector<Vec3>& points,
+                      const std::vector<Quat>& quats, int decimation) {
   PlanArrays out;
   const size_t n = points.size();
   out.commands = n > 1 ? decimate(model, points, quats, decimation) : std::vector<int64_t>{0};

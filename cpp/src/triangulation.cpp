@@ -101,9 +101,10 @@ Eigen::Matrix4d worldFromNormalizedFrame(const std::vector<CameraModel>& cameras
   return normalizationFromCentres(centres).worldFromNormalized();
 }
 
-bool triangulatePoint(const std::vector<Matrix34d>& projections, const std::vector<Eigen::Vector2d>& ideal_pixels,
-                      Eigen::Vector3d* point_world) {
-  if (projections.size() != ideal_pixels.size()) throw std::invalid_argument("one pixel per projection matrix needed");
+bool triangulatePoint(const std::vector<Matrix34d>& projections,
+                      const std::vector<Eigen::Vector2d>& ideal_pixels, Eigen::Vector3d* point_world) {
+  if (projections.size() != ideal_pixels.size())
+    throw std::invalid_argument("one pixel per projection matrix needed");
   std::vector<Eigen::Vector3d> centres;
   for (const auto& P : projections) centres.push_back(centreOfProjection(P));
   const WorldNormalization norm = normalizationFromCentres(centres);
@@ -111,16 +112,18 @@ bool triangulatePoint(const std::vector<Matrix34d>& projections, const std::vect
   std::vector<Matrix34d> normalized(projections.size());
   for (size_t i = 0; i < projections.size(); ++i) normalized[i] = projections[i] * T;
   Eigen::Vector4d X;
-  if (!solveDlt(normalized.data(), ideal_pixels.data(), static_cast<int>(projections.size()), &X)) return false;
+  if (!solveDlt(normalized.data(), ideal_pixels.data(), static_cast<int>(projections.size()), &X))
+    return false;
   if (!(std::abs(X.w()) > 1e-12 * X.head<3>().norm())) return false;  // at infinity
   *point_world = (T * X).hnormalized();
   return point_world->allFinite();
 }
 
-TriangulationResult triangulateCameras(const std::vector<CameraModel>& cameras, const std::vector<RowMatrixX2d>& pixels,
-                                       bool undistort) {
+TriangulationResult triangulateCameras(const std::vector<CameraModel>& cameras,
+                                       const std::vector<RowMatrixX2d>& pixels, bool undistort) {
   const int n_views = static_cast<int>(cameras.size());
-  if (static_cast<int>(pixels.size()) != n_views) throw std::invalid_argument("one pixel array per camera needed");
+  if (static_cast<int>(pixels.size()) != n_views)
+    throw std::invalid_argument("one pixel array per camera needed");
   if (n_views < 2) throw std::invalid_argument("triangulation needs at least two cameras");
   const Eigen::Index n_points = pixels[0].rows();
   for (const auto& p : pixels)

@@ -12,7 +12,8 @@
 
 namespace assys::testing {
 
-inline CameraModel cameraLookingAt(const Eigen::Vector3d& centre, const Eigen::Vector3d& target, bool distorted) {
+inline CameraModel cameraLookingAt(const Eigen::Vector3d& centre, const Eigen::Vector3d& target,
+                                   bool distorted) {
   CameraModel cam;
   cam.K << 555.0, 0.0, 319.5, 0.0, 556.0, 239.5, 0.0, 0.0, 1.0;
   if (distorted) cam.dist = {-0.23, 0.065, 0.0009, -0.0006, -0.006};
@@ -30,7 +31,8 @@ inline std::vector<CameraModel> cameraTriangle(bool distorted = true) {
   std::vector<CameraModel> cams;
   for (int k = 0; k < 3; ++k) {
     const double a = 2.0 * M_PI * k / 3.0 + M_PI / 2;
-    cams.push_back(cameraLookingAt(target + Eigen::Vector3d(693 * std::cos(a), 693 * std::sin(a), 2800), target, distorted));
+    cams.push_back(cameraLookingAt(target + Eigen::Vector3d(693 * std::cos(a), 693 * std::sin(a), 2800),
+                                   target, distorted));
   }
   return cams;
 }
@@ -38,7 +40,8 @@ inline std::vector<CameraModel> cameraTriangle(bool distorted = true) {
 // n points uniformly in [lo, hi] (mm), fixed seed.
 inline Eigen::Matrix<double, -1, 3, Eigen::RowMajor> randomPoints(int n, unsigned seed,
                                                                   const Eigen::Vector3d& lo = {600, -400, 0},
-                                                                  const Eigen::Vector3d& hi = {1200, 400, 600}) {
+                                                                  const Eigen::Vector3d& hi = {1200, 400,
+                                                                                               600}) {
   std::mt19937 rng(seed);
   Eigen::Matrix<double, -1, 3, Eigen::RowMajor> X(n, 3);
   for (int i = 0; i < n; ++i)

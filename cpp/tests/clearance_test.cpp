@@ -27,7 +27,8 @@ double sampledSegmentDistance(const Vec3& u, const Vec3& d, double hx, double hy
   double best = std::numeric_limits<double>::infinity();
   for (int i = 0; i <= n; ++i) {
     const double s = static_cast<double>(i) / n;
-    best = std::min(best, pointDistanceLocal({u[0] + s * d[0], u[1] + s * d[1], u[2] + s * d[2]}, hx, hy, hz));
+    best =
+        std::min(best, pointDistanceLocal({u[0] + s * d[0], u[1] + s * d[1], u[2] + s * d[2]}, hx, hy, hz));
   }
   return best;
 }
@@ -63,8 +64,10 @@ double sampledMotionSlack(const assys::ClearanceModel& m, const Vec3& p0, const 
 }
 
 Quat quatMul(const Quat& a, const Quat& b) {
-  return {a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3], a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
-          a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1], a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]};
+  return {a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+          a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+          a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+          a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]};
 }
 
 const Quat kToolDown = {0.0, 1.0, 0.0, 0.0};  // W = 180: tool z points straight down
@@ -111,7 +114,8 @@ TEST(SegmentBoxDistance, AgreesWithDenseSamplingOnRandomSegments) {
 
 TEST(SegmentBoxDistance, ClosestParameterIsOnTheSegmentAndAttainsTheDistance) {
   double s = -1.0;
-  const double d2 = assys::segmentBoxDistanceSquared({-300.0, 150.0, 0.0}, {600.0, 0.0, 0.0}, 100.0, 100.0, 100.0, &s);
+  const double d2 =
+      assys::segmentBoxDistanceSquared({-300.0, 150.0, 0.0}, {600.0, 0.0, 0.0}, 100.0, 100.0, 100.0, &s);
   EXPECT_DOUBLE_EQ(d2, 50.0 * 50.0);  // parallel to the +y face, 50 mm off it
   EXPECT_GE(s, 0.0);
   EXPECT_LE(s, 1.0);
@@ -137,9 +141,9 @@ TEST(ClearanceModel, SlacksAtOnePose) {
   // tool down, TCP 100 mm above the box top (z 400): axis from z 500 to 650
   const auto slacks = m.poseSlacks({900.0, 0.0, 500.0}, kToolDown);
   ASSERT_EQ(slacks.size(), 3u);
-  EXPECT_NEAR(slacks[0], 100.0 - 45.0, 1e-9);         // box: distance minus radius + clearance
-  EXPECT_NEAR(slacks[1], 500.0 - 35.0, 1e-9);         // floor: lowest point (TCP) above 0 + 25 + 10
-  EXPECT_NEAR(slacks[2], 1370.0 - 900.0, 1e-9);       // reach: wrist right above the TCP
+  EXPECT_NEAR(slacks[0], 100.0 - 45.0, 1e-9);    // box: distance minus radius + clearance
+  EXPECT_NEAR(slacks[1], 500.0 - 35.0, 1e-9);    // floor: lowest point (TCP) above 0 + 25 + 10
+  EXPECT_NEAR(slacks[2], 1370.0 - 900.0, 1e-9);  // reach: wrist right above the TCP
   EXPECT_NEAR(m.boxClearance({900.0, 0.0, 500.0}, kToolDown), 100.0 - 25.0, 1e-9);
   // the cheap bound is a lower bound
   const Vec3 z = assys::toolZ(kToolDown);

@@ -160,9 +160,8 @@ TEST_P(PolylineAngle, StraightArmsGiveTheExactAngle) {
   const double deg = GetParam();
   const double t = deg * CV_PI / 180.0;
   const cv::Point2d corner(50.0, 40.0);
-  const std::vector<cv::Point2d> pts =
-      polyline(corner + cv::Point2d(30.0, 0.0), corner,
-               corner + 30.0 * cv::Point2d(std::cos(t), std::sin(t)), 20);
+  const std::vector<cv::Point2d> pts = polyline(corner + cv::Point2d(30.0, 0.0), corner,
+                                                corner + 30.0 * cv::Point2d(std::cos(t), std::sin(t)), 20);
   EXPECT_NEAR(assys::cornerAngle(pts.data(), 0, static_cast<int>(pts.size()), 20), deg, 1e-9);
 }
 
@@ -188,9 +187,9 @@ TEST(CornerAngle, CircularArmsUseTheTangentNotTheChord) {
 TEST(RejectObtuseCorners, RepeatsUntilStable) {
   // A square corner at index 20 and a 170-degree kink at index 40 on a longer straight run.
   std::vector<cv::Point2d> pts;
-  for (int i = 0; i <= 20; ++i) pts.emplace_back(i, 0.0);            // 0..20 along +x
-  for (int i = 1; i <= 20; ++i) pts.emplace_back(20.0, i);           // 21..40 along +y
-  const double t = (90.0 + 10.0) * CV_PI / 180.0;                    // turn by 10 degrees
+  for (int i = 0; i <= 20; ++i) pts.emplace_back(i, 0.0);   // 0..20 along +x
+  for (int i = 1; i <= 20; ++i) pts.emplace_back(20.0, i);  // 21..40 along +y
+  const double t = (90.0 + 10.0) * CV_PI / 180.0;           // turn by 10 degrees
   for (int i = 1; i <= 20; ++i) pts.emplace_back(20.0 + i * std::cos(t), 20.0 + i * std::sin(t));
   std::vector<int> corners{20, 40};
   assys::rejectObtuseCorners(pts, 162.0, corners);
@@ -205,7 +204,7 @@ TEST(RejectObtuseCorners, RepeatsUntilStable) {
 
 TEST(TraceEdgeCurves, OrdersAPathAndBridgesGaps) {
   cv::Mat edges = cv::Mat::zeros(40, 60, CV_8UC1);
-  for (int x = 5; x <= 30; ++x) edges.at<uchar>(10, x) = 255;  // horizontal run
+  for (int x = 5; x <= 30; ++x) edges.at<uchar>(10, x) = 255;   // horizontal run
   for (int y = 11; y <= 25; ++y) edges.at<uchar>(y, 30) = 255;  // then down
   edges.at<uchar>(27, 30) = 255;                                // after a 1-pixel gap
   edges.at<uchar>(28, 30) = 255;
@@ -227,7 +226,7 @@ TEST(TraceEdgeCurves, OrdersAPathAndBridgesGaps) {
 
 TEST(TraceEdgeCurves, LoopsAndMinimumLength) {
   cv::Mat edges = cv::Mat::zeros(60, 60, CV_8UC1);
-  cv::rectangle(edges, cv::Rect(10, 10, 30, 20), cv::Scalar(255), 1);  // 96-pixel loop
+  cv::rectangle(edges, cv::Rect(10, 10, 30, 20), cv::Scalar(255), 1);     // 96-pixel loop
   cv::line(edges, cv::Point(5, 50), cv::Point(12, 50), cv::Scalar(255));  // 8 pixels
   assys::EdgeCurves curves;
   assys::traceEdgeCurves(edges, 1, 8.0, 5.656854249492381, curves);  // keeps length > 8 only
@@ -332,8 +331,8 @@ TEST(RefineCornerByEdgeLines, IntersectsTheArmsAtTheTrueVertex) {
     const int back = (idx[k] - idx[(k + 2) % 3] + n) % n;
     const int ahead = (idx[(k + 1) % 3] - idx[k] + n) % n;
     cv::Point2d refined;
-    ASSERT_TRUE(assys::refineCornerByEdgeLines(t.curves.curve(0), n, true, idx[k], back, ahead, t.dx,
-                                               t.dy, params, refined));
+    ASSERT_TRUE(assys::refineCornerByEdgeLines(t.curves.curve(0), n, true, idx[k], back, ahead, t.dx, t.dy,
+                                               params, refined));
     const cv::Point pixel = t.curves.curve(0)[idx[k]];
     EXPECT_LT(nearest(v, refined), 0.25) << "pixel corner " << pixel;
     EXPECT_LT(nearest(v, refined), nearest(v, cv::Point2d(pixel)));
@@ -355,8 +354,8 @@ TEST(RefineCornerByEdgeLines, RefusesCurvedArms) {
   EXPECT_EQ(refined, cv::Point2d(-1.0, -1.0));
   // Too short an arm: the neighbouring corner 5 points away leaves fewer than 4 points.
   params.subpixel_max_residual = 10.0;
-  EXPECT_FALSE(assys::refineCornerByEdgeLines(t.curves.curve(0), n, true, 10, 5, n / 2, t.dx, t.dy,
-                                              params, refined));
+  EXPECT_FALSE(
+      assys::refineCornerByEdgeLines(t.curves.curve(0), n, true, 10, 5, n / 2, t.dx, t.dy, params, refined));
 }
 
 TEST(DetectCornersFromEdges, MatchesTheFullDetectorWithoutSubpixel) {

@@ -11,7 +11,9 @@
 
 namespace {
 
-std::vector<assys::CameraModel> triangleRig(bool distorted) { return assys::testing::cameraTriangle(distorted); }
+std::vector<assys::CameraModel> triangleRig(bool distorted) {
+  return assys::testing::cameraTriangle(distorted);
+}
 
 TEST(Distortion, RoundTripEverywhereInImage) {
   const auto cam = triangleRig(true)[0];
@@ -54,7 +56,8 @@ TEST(Projection, SkewAndPixelMappingRoundTrip) {
   X << 1010, -140, 320;
   assys::RowMatrixX2d uv(1, 2);
   assys::projectPoints(cam, X, uv);
-  const Eigen::Vector2d expected = (cam.projectionMatrix() * X.row(0).transpose().homogeneous()).hnormalized();
+  const Eigen::Vector2d expected =
+      (cam.projectionMatrix() * X.row(0).transpose().homogeneous()).hnormalized();
   EXPECT_NEAR((uv.row(0).transpose() - expected).norm(), 0.0, 1e-9);
   const Eigen::Vector2d xy = assys::pixelToNormalized(cam.K, expected);
   EXPECT_NEAR((assys::normalizedToPixel(cam.K, xy) - expected).norm(), 0.0, 1e-12);

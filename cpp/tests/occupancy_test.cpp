@@ -37,7 +37,8 @@ cv::Mat renderLabels(const assys::CameraModel& cam, const std::vector<Aabb>& box
   for (int y = 0; y < cam.height; ++y)
     for (int x = 0; x < cam.width; ++x) {
       Eigen::Vector2d xn;
-      if (!assys::undistortNormalized(assys::pixelToNormalized(cam.K, Eigen::Vector2d(x, y)), cam.dist, &xn)) continue;
+      if (!assys::undistortNormalized(assys::pixelToNormalized(cam.K, Eigen::Vector2d(x, y)), cam.dist, &xn))
+        continue;
       const Eigen::Vector3d dir = cam.R.transpose() * Eigen::Vector3d(xn.x(), xn.y(), 1.0);
       for (const Aabb& b : boxes) {
         double t0 = 0, t1 = 1e9;
@@ -188,7 +189,8 @@ TEST(Occupancy, MatchesBruteForceDiscRule) {
       for (int dy = -k; dy <= k && all_free; ++dy)
         for (int dx = -k; dx <= k; ++dx) {
           if (dx * dx + dy * dy > thr) continue;
-          ASSERT_TRUE(px + dx >= 0 && px + dx < W && py + dy >= 0 && py + dy < f.cams[c].height) << "disc leaves the image";
+          ASSERT_TRUE(px + dx >= 0 && px + dx < W && py + dy >= 0 && py + dy < f.cams[c].height)
+              << "disc leaves the image";
           if (labels[c].at<uint8_t>(py + dy, px + dx) & 1) {
             all_free = false;
             break;
@@ -255,7 +257,8 @@ TEST(Occupancy, BlindVoxelsLieOutsideEveryView) {
           Eigen::Matrix<double, 1, 3, Eigen::RowMajor> X = grid.voxelCenter(ix, iy, iz).transpose();
           Eigen::Matrix<double, 1, 2, Eigen::RowMajor> uv;
           assys::projectPoints(cam, X, uv);
-          const bool centre_deep_inside = uv(0) > 60 && uv(0) < cam.width - 60 && uv(1) > 60 && uv(1) < cam.height - 60;
+          const bool centre_deep_inside =
+              uv(0) > 60 && uv(0) < cam.width - 60 && uv(1) > 60 && uv(1) < cam.height - 60;
           EXPECT_FALSE(centre_deep_inside) << ix << " " << iy << " " << iz;
         }
       }
@@ -282,7 +285,8 @@ TEST(Occupancy, RobotCapsuleVoxels) {
     ends << arm.p0_mm.transpose(), arm.p1_mm.transpose();
     Eigen::Matrix<double, 2, 2, Eigen::RowMajor> uv;
     assys::projectPoints(cam, ends, uv);
-    cv::line(l, cv::Point(int(uv(0, 0)), int(uv(0, 1))), cv::Point(int(uv(1, 0)), int(uv(1, 1))), cv::Scalar(kUnknown), 50);
+    cv::line(l, cv::Point(int(uv(0, 0)), int(uv(0, 1))), cv::Point(int(uv(1, 0)), int(uv(1, 1))),
+             cv::Scalar(kUnknown), 50);
     labels.push_back(l);
   }
   OccupancyResult r;
@@ -298,7 +302,8 @@ TEST(Occupancy, RobotCapsuleVoxels) {
         const double t = std::clamp((c - arm.p0_mm).dot(d) / d.squaredNorm(), 0.0, 1.0);
         const bool inside = (c - arm.p0_mm - t * d).norm() <= arm.radius_mm;
         if (f.grid.coverage()[v] == 0) continue;
-        EXPECT_EQ(r.grid[v] == static_cast<uint8_t>(VoxelState::kRobot), inside) << ix << " " << iy << " " << iz;
+        EXPECT_EQ(r.grid[v] == static_cast<uint8_t>(VoxelState::kRobot), inside)
+            << ix << " " << iy << " " << iz;
         robot += inside;
       }
   EXPECT_GT(robot, 200);
@@ -384,7 +389,8 @@ TEST(Occupancy, ClustersAreComponentsAndBoxesContainEveryVoxelCube) {
           const Eigen::Matrix3d Rz = Eigen::AngleAxisd(a, Eigen::Vector3d::UnitZ()).toRotationMatrix();
           bool all = true;
           for (int k = 0; k < 8; ++k) {
-            const Eigen::Vector3d corner = c + Eigen::Vector3d(k & 1 ? h : -h, k & 2 ? h : -h, k & 4 ? h : -h);
+            const Eigen::Vector3d corner =
+                c + Eigen::Vector3d(k & 1 ? h : -h, k & 2 ? h : -h, k & 4 ? h : -h);
             const Eigen::Vector3d local = Rz.transpose() * (corner - cl.box_center_mm);
             all &= (local.cwiseAbs().array() <= cl.box_size_mm.array() / 2).all();
           }

@@ -56,7 +56,8 @@ TEST(Route, TautRoutesAroundARectangle) {
   r = assys::routeLengths({-300.0, 0.0, 0.0}, {300.0, 0.0, 120.0}, 100.0, 100.0, 200.0, all);
   EXPECT_NEAR(r.ccw, std::hypot(side, 120.0), 1e-9);
   // a ruled-out corner closes the side that passes it only
-  r = assys::routeLengths({-300.0, 0.0, 50.0}, {300.0, 0.0, 50.0}, 100.0, 100.0, 50.0, {true, false, true, true});
+  r = assys::routeLengths({-300.0, 0.0, 50.0}, {300.0, 0.0, 50.0}, 100.0, 100.0, 50.0,
+                          {true, false, true, true});
   EXPECT_GE(std::max(r.ccw, r.cw), assys::kRouteFar);
   EXPECT_NEAR(std::min(r.ccw, r.cw), side, 1e-9);
   // a start above the footprint cannot go round
@@ -92,8 +93,11 @@ TEST(Route, DecimationKeepsEveryKthOnAStraightLineAndSplitsWhereABoxCuts) {
   // a detour over a box: the chord 0 -> 4 cuts through it and is split back to the waypoints
   const assys::ZBox box = assys::makeZBox({800.0, 0.0, 100.0}, {100.0, 400.0, 200.0}, 0.0);
   assys::ClearanceModel model({box}, {150.0, 25.0}, 20.0, {});
-  const std::vector<Vec3> over = {{650.0, 0.0, 150.0}, {650.0, 0.0, 560.0}, {800.0, 0.0, 560.0},
-                                  {950.0, 0.0, 560.0}, {950.0, 0.0, 150.0}};
+  const std::vector<Vec3> over = {{650.0, 0.0, 150.0},
+                                  {650.0, 0.0, 560.0},
+                                  {800.0, 0.0, 560.0},
+                                  {950.0, 0.0, 560.0},
+                                  {950.0, 0.0, 150.0}};
   const std::vector<Quat> q5(over.size(), down);
   const auto idx = assys::decimate(model, over, q5, 4);
   ASSERT_GT(idx.size(), 2u);

@@ -49,9 +49,7 @@ class Box:
         center = np.asarray(self.center_mm, dtype=float).reshape(-1)
         size = np.asarray(self.size_mm, dtype=float).reshape(-1)
         if center.shape != (3,) or size.shape != (3,):
-            raise ValueError(
-                f"Box needs center_mm and size_mm of 3 values each, got {center.shape} and {size.shape}"
-            )
+            raise ValueError(f"Box needs center_mm and size_mm of 3 values each, got {center.shape} and {size.shape}")
         if not (np.all(np.isfinite(center)) and np.all(np.isfinite(size)) and np.isfinite(self.yaw_deg)):
             raise ValueError(f"Box has non-finite values: center={center}, size={size}, yaw={self.yaw_deg}")
         if np.any(size <= 0):
@@ -61,8 +59,9 @@ class Box:
         object.__setattr__(self, "yaw_deg", float(self.yaw_deg))
         # plain floats of the frame for the one-point methods (no numpy per call)
         yaw = math.radians(self.yaw_deg)
-        object.__setattr__(self, "_frame", (float(center[0]), float(center[1]), float(center[2]),
-                                            math.cos(yaw), math.sin(yaw)))
+        object.__setattr__(
+            self, "_frame", (float(center[0]), float(center[1]), float(center[2]), math.cos(yaw), math.sin(yaw))
+        )
         object.__setattr__(self, "_half", (float(size[0]) / 2.0, float(size[1]) / 2.0, float(size[2]) / 2.0))
 
     @classmethod
@@ -109,8 +108,16 @@ class Box:
         """The 8 corners (8, 3), world frame: bottom four counter-clockwise, then the top four."""
         hx, hy, hz = self.size_mm / 2.0
         local = np.array(
-            [[-hx, -hy, -hz], [hx, -hy, -hz], [hx, hy, -hz], [-hx, hy, -hz],
-             [-hx, -hy, hz], [hx, -hy, hz], [hx, hy, hz], [-hx, hy, hz]]
+            [
+                [-hx, -hy, -hz],
+                [hx, -hy, -hz],
+                [hx, hy, -hz],
+                [-hx, hy, -hz],
+                [-hx, -hy, hz],
+                [hx, -hy, hz],
+                [hx, hy, hz],
+                [-hx, hy, hz],
+            ]
         )
         return local @ rot_z(self.yaw_deg).T + self.center_mm
 

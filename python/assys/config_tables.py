@@ -57,8 +57,11 @@ def check_known_keys(table, known, where: str, error=ValueError) -> dict:
 
 def is_finite_number(value) -> bool:
     """Whether ``value`` is a finite int or float (numpy scalars included, bools not)."""
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_)) \
+    return (
+        isinstance(value, (int, float, np.integer, np.floating))
+        and not isinstance(value, (bool, np.bool_))
         and math.isfinite(value)
+    )
 
 
 def check_finite(value, name: str, error=ValueError) -> float:
@@ -82,8 +85,9 @@ def check_non_negative(value, name: str, error=ValueError) -> float:
     return float(value)
 
 
-def check_integer(value, name: str, minimum: Optional[int] = None, maximum: Optional[int] = None,
-                  error=ValueError) -> int:
+def check_integer(
+    value, name: str, minimum: Optional[int] = None, maximum: Optional[int] = None, error=ValueError
+) -> int:
     """``value`` if it is an integer (not a bool, not a float) within ``minimum..maximum`` (inclusive, each optional).
 
     The message names the range: ``"port must be an integer in 1..65535, got 70000"``,
@@ -97,15 +101,27 @@ def check_integer(value, name: str, minimum: Optional[int] = None, maximum: Opti
         bounds = f" <= {maximum}"
     else:
         bounds = ""
-    if (not isinstance(value, (int, np.integer)) or isinstance(value, (bool, np.bool_))
-            or (minimum is not None and value < minimum) or (maximum is not None and value > maximum)):
+    if (
+        not isinstance(value, (int, np.integer))
+        or isinstance(value, (bool, np.bool_))
+        or (minimum is not None and value < minimum)
+        or (maximum is not None and value > maximum)
+    ):
         raise error(f"{name} must be an integer{bounds}, got {value!r}")
     return int(value)
 
 
-def check_fields(obj, *, positive: Iterable[str] = (), non_negative: Iterable[str] = (),
-                 finite: Iterable[str] = (), integers: Iterable[str] = (), minimum: int = 1,
-                 prefix: str = "", error=ValueError) -> None:
+def check_fields(
+    obj,
+    *,
+    positive: Iterable[str] = (),
+    non_negative: Iterable[str] = (),
+    finite: Iterable[str] = (),
+    integers: Iterable[str] = (),
+    minimum: int = 1,
+    prefix: str = "",
+    error=ValueError,
+) -> None:
     """Check named fields of a (dataclass) object in place, for its ``__post_init__``.
 
     Parameters
@@ -138,12 +154,15 @@ def check_poses(values, name: str, error=ValueError) -> np.ndarray:
     try:
         poses = np.asarray(values, dtype=float)
     except (TypeError, ValueError):
-        raise error(f"{name} must be finite poses [x, y, z, W, P, R] of shape (K, 6), K >= 1, "
-                    f"got {values!r:.200}") from None
+        raise error(
+            f"{name} must be finite poses [x, y, z, W, P, R] of shape (K, 6), K >= 1, got {values!r:.200}"
+        ) from None
     if poses.ndim != 2 or poses.shape[1] != 6 or len(poses) < 1:
         raise error(f"{name} must be finite poses [x, y, z, W, P, R] of shape (K, 6), K >= 1, got shape {poses.shape}")
     bad = np.flatnonzero(~np.all(np.isfinite(poses), axis=1))
     if bad.size:
-        raise error(f"{name} must be finite poses [x, y, z, W, P, R] of shape (K, 6), K >= 1, "
-                    f"rows {bad.tolist()[:10]} are not finite")
+        raise error(
+            f"{name} must be finite poses [x, y, z, W, P, R] of shape (K, 6), K >= 1, "
+            f"rows {bad.tolist()[:10]} are not finite"
+        )
     return poses

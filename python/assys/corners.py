@@ -49,9 +49,7 @@ def _checked_image(image) -> np.ndarray:
             "convert with cv2.convertScaleAbs or np.clip(...).astype(np.uint8)"
         )
     if not (image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 3)):
-        raise ValueError(
-            f"image must be uint8 HxW (grey) or HxWx3 (BGR), got shape {image.shape}"
-        )
+        raise ValueError(f"image must be uint8 HxW (grey) or HxWx3 (BGR), got shape {image.shape}")
     # The C++ side takes a zero-copy view of a C-contiguous buffer; copy only when the caller
     # passed a strided view (e.g. a slice), which cannot be viewed directly.
     return image if image.flags.c_contiguous else np.ascontiguousarray(image)

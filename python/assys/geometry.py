@@ -56,7 +56,9 @@ def _as_points(value, columns: int, name: str, allow_nan_rows: bool = False) -> 
         nan_rows = ~finite.any(axis=1)
         partial = ~finite.all(axis=1) & ~nan_rows
         if partial.any():
-            raise ValueError(f"{name} rows {np.flatnonzero(partial).tolist()} are partly NaN (use a whole NaN row for 'not seen')")
+            raise ValueError(
+                f"{name} rows {np.flatnonzero(partial).tolist()} are partly NaN (use a whole NaN row for 'not seen')"
+            )
         if not allow_nan_rows:
             raise ValueError(f"{name} rows {np.flatnonzero(nan_rows).tolist()} are NaN")
     return np.ascontiguousarray(arr)
@@ -162,8 +164,16 @@ class Camera:
         return cls(K, None, R, t, image_size, name)
 
     @classmethod
-    def look_at(cls, center_world, target_world, K, dist=None, image_size=(640, 480), up_world=(1.0, 0.0, 0.0),
-                name: str | None = None) -> "Camera":
+    def look_at(
+        cls,
+        center_world,
+        target_world,
+        K,
+        dist=None,
+        image_size=(640, 480),
+        up_world=(1.0, 0.0, 0.0),
+        name: str | None = None,
+    ) -> "Camera":
         """A camera at ``center_world`` whose optical axis points at ``target_world`` (mm).
 
         ``up_world`` is the world direction that should appear towards the top of the image
@@ -248,8 +258,12 @@ class Camera:
         uv = np.atleast_2d(np.asarray(uv, dtype=float))
         w, h = self.image_size
         with np.errstate(invalid="ignore"):
-            return ((uv[:, 0] >= margin_px - 0.5) & (uv[:, 0] <= w - 0.5 - margin_px)
-                    & (uv[:, 1] >= margin_px - 0.5) & (uv[:, 1] <= h - 0.5 - margin_px))
+            return (
+                (uv[:, 0] >= margin_px - 0.5)
+                & (uv[:, 0] <= w - 0.5 - margin_px)
+                & (uv[:, 1] >= margin_px - 0.5)
+                & (uv[:, 1] <= h - 0.5 - margin_px)
+            )
 
     # -- files ----------------------------------------------------------------------------
     def _write(self, fs, prefix: str = "") -> None:
@@ -277,8 +291,14 @@ class Camera:
                 raise ValueError(f"{source}: missing '{key}'")
             return int(sub.real())
 
-        return cls(mat("camera_matrix"), mat("distortion_coefficients").reshape(-1), mat("R_cam_from_world"),
-                   mat("t_cam_from_world_mm").reshape(-1), (num("image_width"), num("image_height")), name)
+        return cls(
+            mat("camera_matrix"),
+            mat("distortion_coefficients").reshape(-1),
+            mat("R_cam_from_world"),
+            mat("t_cam_from_world_mm").reshape(-1),
+            (num("image_width"), num("image_height")),
+            name,
+        )
 
     def save(self, path: str | os.PathLike) -> None:
         """Write an OpenCV FileStorage YAML file (readable by ``cv2.FileStorage``)."""
@@ -298,8 +318,10 @@ class Camera:
     def __repr__(self) -> str:
         fx, fy = self.K[0, 0], self.K[1, 1]
         c = self.center_world
-        return (f"Camera(name={self.name!r}, f=({fx:.1f}, {fy:.1f}) px, size={self.image_size}, "
-                f"center_world=({c[0]:.1f}, {c[1]:.1f}, {c[2]:.1f}) mm)")
+        return (
+            f"Camera(name={self.name!r}, f=({fx:.1f}, {fy:.1f}) px, size={self.image_size}, "
+            f"center_world=({c[0]:.1f}, {c[1]:.1f}, {c[2]:.1f}) mm)"
+        )
 
 
 class CameraRig:
@@ -476,5 +498,7 @@ def triangulate(cameras: Sequence[Camera] | CameraRig, pixels: Sequence, undisto
     points, errors, in_front, valid = _core.triangulate([c.core for c in cams], arrays, bool(undistort))
     if not valid.all():
         bad = np.flatnonzero(~valid).tolist()
-        raise ValueError(f"points {bad[:10]} have no finite triangulation (rays parallel or pixels outside the lens model)")
+        raise ValueError(
+            f"points {bad[:10]} have no finite triangulation (rays parallel or pixels outside the lens model)"
+        )
     return TriangulationResult(points, errors, in_front)

@@ -33,8 +33,15 @@ class ViewMatcher:
         Views a match needs (3 = the chapter's triplets).
     """
 
-    def __init__(self, cameras: Sequence[Camera], tol_px: float = 2.0, min_sin_angle: float = 0.25,
-                 ambiguity_ratio: float = 1.5, ambiguity_margin_px: float = 0.1, min_views: int = 3):
+    def __init__(
+        self,
+        cameras: Sequence[Camera],
+        tol_px: float = 2.0,
+        min_sin_angle: float = 0.25,
+        ambiguity_ratio: float = 1.5,
+        ambiguity_margin_px: float = 0.1,
+        min_views: int = 3,
+    ):
         cams = check_cameras(cameras, 3, "matching (the third view resolves the epipolar ambiguity)")
         if not tol_px > 0:
             raise ValueError(f"tol_px must be > 0, got {tol_px}")
@@ -56,14 +63,22 @@ class ViewMatcher:
         corners = list(corners_per_view)
         if len(corners) != len(self.cameras):
             raise ValueError(f"need one corner array per camera: {len(self.cameras)} cameras, {len(corners)} arrays")
-        arrays = [_as_points(c, 2, f"corners_per_view[{i}]") if len(c) else np.zeros((0, 2)) for i, c in enumerate(corners)]
+        arrays = [
+            _as_points(c, 2, f"corners_per_view[{i}]") if len(c) else np.zeros((0, 2)) for i, c in enumerate(corners)
+        ]
         index, cost = self._matcher.match(arrays, self.options, bool(undistort))
         index = index.astype(np.intp)
         return (index, cost) if return_cost else index
 
 
-def match_views(cameras: Sequence[Camera], corners_per_view: Sequence, tol_px: float = 2.0, undistort: bool = True,
-                return_cost: bool = False, **options):
+def match_views(
+    cameras: Sequence[Camera],
+    corners_per_view: Sequence,
+    tol_px: float = 2.0,
+    undistort: bool = True,
+    return_cost: bool = False,
+    **options,
+):
     """Find the corners that are projections of one 3D point in three or more views.
 
     Parameters

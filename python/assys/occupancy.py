@@ -324,7 +324,7 @@ class Occupancy:
         z0 = float(self.origin_mm[2])
         out = []
         for k0 in list(range(0, nz, layers)) + [None]:
-            part = cov if k0 is None else cov[:, :, k0:k0 + layers]
+            part = cov if k0 is None else cov[:, :, k0 : k0 + layers]
             lo = z0 if k0 is None else z0 + k0 * self.voxel_mm
             hi = z0 + (nz if k0 is None else min(nz, k0 + layers)) * self.voxel_mm
             n = part.size
@@ -335,5 +335,7 @@ class Occupancy:
 
     def __repr__(self) -> str:
         nx, ny, nz = self.shape
-        return (f"Occupancy({nx}x{ny}x{nz} voxels of {self.voxel_mm:g} mm from {tuple(self.origin_mm)}, "
-                f"{self.n_cameras} cameras, margin {self.margin_px:g} px)")
+        return (
+            f"Occupancy({nx}x{ny}x{nz} voxels of {self.voxel_mm:g} mm from {tuple(self.origin_mm)}, "
+            f"{self.n_cameras} cameras, margin {self.margin_px:g} px)"
+        )

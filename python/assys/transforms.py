@@ -149,6 +149,7 @@ def pose_from_matrix(world_from_tool: np.ndarray) -> np.ndarray:
 
 # --- rotation vectors and straight moves ---------------------------------------------------
 
+
 def rotation_log(rotation: np.ndarray) -> np.ndarray:
     """Rotation vector (3,), radians (axis times angle, angle in [0, pi]) of a rotation (3, 3)."""
     cos_angle = np.clip((np.trace(rotation) - 1.0) / 2.0, -1.0, 1.0)
@@ -200,6 +201,7 @@ def interpolate_pose(pose_a, pose_b, fraction: float) -> np.ndarray:
 
 # --- quaternions (w, x, y, z) --------------------------------------------------------------
 
+
 def quat_from_matrix(rot) -> Quat:
     """Unit quaternion ``(w, x, y, z)`` of a rotation matrix (3, 3), with w >= 0."""
     m = np.asarray(rot, dtype=float)
@@ -232,21 +234,25 @@ def quat_from_pose(pose) -> Quat:
 def matrix_from_quat(q: Quat) -> np.ndarray:
     """Rotation matrix (3, 3) of a unit quaternion ``(w, x, y, z)``."""
     w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def quat_mul(a: Quat, b: Quat) -> Quat:
     """Hamilton product ``a * b`` (the rotation ``b`` first, then ``a``)."""
     aw, ax, ay, az = a
     bw, bx, by, bz = b
-    return (aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw)
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    )
 
 
 def quat_conj(q: Quat) -> Quat:
@@ -282,8 +288,12 @@ def quat_slerp(a: Quat, b: Quat, t: float) -> Quat:
     if d < 0.0:
         b, d = (-b[0], -b[1], -b[2], -b[3]), -d
     if d > 0.9999995:
-        q0, q1, q2, q3 = (a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]),
-                          a[2] + t * (b[2] - a[2]), a[3] + t * (b[3] - a[3]))
+        q0, q1, q2, q3 = (
+            a[0] + t * (b[0] - a[0]),
+            a[1] + t * (b[1] - a[1]),
+            a[2] + t * (b[2] - a[2]),
+            a[3] + t * (b[3] - a[3]),
+        )
     else:
         th = math.acos(d)
         s = math.sin(th)

@@ -61,16 +61,20 @@ Eigen::Vector2d normalizedToPixel(const Eigen::Matrix3d& K, const Eigen::Vector2
 // World points -> distorted pixels. Points at or behind the camera plane (z_cam <= 0) give NaN.
 // @param points_world  N x 3, mm
 // @param pixels        N x 2 output, distorted pixels
-void projectPoints(const CameraModel& cam, const Eigen::Ref<const Eigen::Matrix<double, -1, 3, Eigen::RowMajor>>& points_world,
+void projectPoints(const CameraModel& cam,
+                   const Eigen::Ref<const Eigen::Matrix<double, -1, 3, Eigen::RowMajor>>& points_world,
                    Eigen::Ref<Eigen::Matrix<double, -1, 2, Eigen::RowMajor>> pixels);
 
 // Distorted pixels -> ideal pixels (same K). Rows that do not converge, or NaN input rows,
 // give NaN. Returns the number of rows that failed to converge (NaN input rows not counted).
-int undistortPixels(const CameraModel& cam, const Eigen::Ref<const Eigen::Matrix<double, -1, 2, Eigen::RowMajor>>& distorted,
-                    Eigen::Ref<Eigen::Matrix<double, -1, 2, Eigen::RowMajor>> ideal, const UndistortOptions& options = {});
+int undistortPixels(const CameraModel& cam,
+                    const Eigen::Ref<const Eigen::Matrix<double, -1, 2, Eigen::RowMajor>>& distorted,
+                    Eigen::Ref<Eigen::Matrix<double, -1, 2, Eigen::RowMajor>> ideal,
+                    const UndistortOptions& options = {});
 
 // Ideal pixels -> distorted pixels (same K).
-void distortPixels(const CameraModel& cam, const Eigen::Ref<const Eigen::Matrix<double, -1, 2, Eigen::RowMajor>>& ideal,
+void distortPixels(const CameraModel& cam,
+                   const Eigen::Ref<const Eigen::Matrix<double, -1, 2, Eigen::RowMajor>>& ideal,
                    Eigen::Ref<Eigen::Matrix<double, -1, 2, Eigen::RowMajor>> distorted);
 
 // Decompose P = lambda * K [R | t] with K upper triangular, positive diagonal, K(2,2) = 1,

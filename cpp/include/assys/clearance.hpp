@@ -104,9 +104,9 @@ struct CapsuleTool {
 struct CellWorkspace {
   double floor_z_mm = 0.0;
   double floor_clearance_mm = 10.0;
-  double reach_mm = 1370.0;          // wrist centre's horizontal distance from the J1 axis
-  double shoulder_height_mm = 450.0; // ceiling = shoulder height + reach (wrist centre and TCP)
-  double wrist_offset_mm = 100.0;    // flange end of the capsule -> wrist centre along tool -z
+  double reach_mm = 1370.0;           // wrist centre's horizontal distance from the J1 axis
+  double shoulder_height_mm = 450.0;  // ceiling = shoulder height + reach (wrist centre and TCP)
+  double wrist_offset_mm = 100.0;     // flange end of the capsule -> wrist centre along tool -z
 };
 
 struct MotionCertificate {

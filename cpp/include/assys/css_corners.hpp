@@ -80,8 +80,8 @@ struct CssParams {
 
 // Ordered edge curves in flat storage: curve i is points[begin[i] .. begin[i + 1]).
 struct EdgeCurves {
-  std::vector<cv::Point> points;   // pixel positions (x, y) in the edge map
-  std::vector<int> begin;          // size num_curves + 1
+  std::vector<cv::Point> points;      // pixel positions (x, y) in the edge map
+  std::vector<int> begin;             // size num_curves + 1
   std::vector<unsigned char> closed;  // 1 when the curve is a closed loop
 
   int size() const { return begin.empty() ? 0 : static_cast<int>(begin.size()) - 1; }
@@ -90,9 +90,10 @@ struct EdgeCurves {
 };
 
 // Stage 1: binary edge map (CV_8U, 0/255, same size as grey) of a CV_8UC1 image: Gaussian
-// smoothing of sqrt(canny_sigma^2 - 0.5) then 3x3 Sobel (together about canny_sigma), thresholds canny_low/high times the maximum L2 gradient
-// magnitude, cv::Canny on the precomputed gradients. A flat image gives an all-zero map.
-// Deviation: Gaussian + Sobel instead of MATLAB's derivative-of-Gaussian filters.
+// smoothing of sqrt(canny_sigma^2 - 0.5) then 3x3 Sobel (together about canny_sigma), thresholds
+// canny_low/high times the maximum L2 gradient magnitude, cv::Canny on the precomputed gradients. A flat
+// image gives an all-zero map. Deviation: Gaussian + Sobel instead of MATLAB's derivative-of-Gaussian
+// filters.
 void detectEdgesCss(const cv::Mat& grey, const CssParams& params, cv::Mat& edges);
 
 // Stage 2: trace a binary edge map (CV_8U, nonzero = edge) into ordered curves. From the first
@@ -101,8 +102,8 @@ void detectEdgesCss(const cv::Mat& grey, const CssParams& params, cv::Mat& edges
 // min_length points are dropped; ends at most loop_end_distance apart mark a loop.
 // Deviation: row-major scan (the reference scans column-major); this is the reference applied to
 // the transposed image.
-void traceEdgeCurves(const cv::Mat& edges, int gap_size, double min_length,
-                     double loop_end_distance, EdgeCurves& curves);
+void traceEdgeCurves(const cv::Mat& edges, int gap_size, double min_length, double loop_end_distance,
+                     EdgeCurves& curves);
 
 // Stage 3: normalised Gaussian kernel of scale sigma, half-width W = largest k in 1..30 with
 // exp(-k^2 / (2 sigma^2)) > die_off (at least 1); returns the 2W + 1 taps.
@@ -120,8 +121,7 @@ void smoothCurve(const cv::Point* points, int n, bool closed, const std::vector<
 // Stage 4: curvature K = |x'y'' - x''y'| / (x'^2 + y'^2)^1.5 of a smoothed curve, derivatives by
 // central differences (one-sided at the ends, applied twice as MATLAB's gradient), rounded up to
 // a multiple of quantum when quantum > 0. Units 1/px. Output size = input size.
-void curveCurvature(const std::vector<cv::Point2d>& smoothed, double quantum,
-                    std::vector<double>& curvature);
+void curveCurvature(const std::vector<cv::Point2d>& smoothed, double quantum, std::vector<double>& curvature);
 
 // Stage 5: alternating extrema of K as in the reference: [min, max, min, ..., max, min] with the
 // first entry the first point where K starts rising, the last forced to the final index when the
@@ -131,8 +131,8 @@ void curvatureExtrema(const std::vector<double>& curvature, std::vector<int>& ex
 // Stage 5: keep the maxima whose curvature is at least ratio times the mean curvature over their
 // region of support (from the lowest point towards the previous minimum to the lowest point
 // towards the next minimum). Returns indices into curvature, in order.
-void rejectRoundCorners(const std::vector<double>& curvature, const std::vector<int>& extrema,
-                        double ratio, std::vector<int>& corners);
+void rejectRoundCorners(const std::vector<double>& curvature, const std::vector<int>& extrema, double ratio,
+                        std::vector<int>& corners);
 
 // Stage 6: angle (degrees, 0..180) at curve[center] between the tangents of the two arms
 // curve[center..begin] and curve[center..end - 1], each tangent from the circle through three
@@ -155,9 +155,8 @@ struct CurveWorkspace {
   std::vector<int> extrema;
   std::vector<int> corners;
 };
-void detectCurveCorners(const cv::Point* points, int n, bool closed,
-                        const std::vector<double>& kernel, const CssParams& params,
-                        CurveWorkspace& work, std::vector<int>& corner_indices);
+void detectCurveCorners(const cv::Point* points, int n, bool closed, const std::vector<double>& kernel,
+                        const CssParams& params, CurveWorkspace& work, std::vector<int>& corner_indices);
 
 // Sub-pixel stage (beyond the reference): refine corner curve[index] of a curve of n points by
 // intersecting lines fitted to its two arms, at most back_limit / ahead_limit points long (the
@@ -166,8 +165,8 @@ void detectCurveCorners(const cv::Point* points, int n, bool closed,
 // Returns false (refined untouched) when an arm is shorter than 4 points, not straight
 // (subpixel_max_residual) or the arms are within 10 degrees of parallel.
 bool refineCornerByEdgeLines(const cv::Point* curve, int n, bool closed, int index, int back_limit,
-                             int ahead_limit, const cv::Mat& dx, const cv::Mat& dy,
-                             const CssParams& params, cv::Point2d& refined);
+                             int ahead_limit, const cv::Mat& dx, const cv::Mat& dy, const CssParams& params,
+                             cv::Point2d& refined);
 
 // The whole detector. image: CV_8UC1 grey or CV_8UC3 BGR. roi: window searched, in full-image
 // pixels (an empty Rect means the whole image); it must lie inside the image. Returns corners

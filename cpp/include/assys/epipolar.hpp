@@ -26,7 +26,8 @@ Eigen::Matrix3d fundamentalFromCameras(const CameraModel& cam_a, const CameraMod
 // @param F           3x3, maps points of the source view to lines of the other view
 // @param points      N x 2 ideal pixels in the source view
 // @param lines       N x 3 output lines
-void computeEpipolarLines(const Eigen::Matrix3d& F, const Eigen::Ref<const Eigen::Matrix<double, -1, 2, Eigen::RowMajor>>& points,
+void computeEpipolarLines(const Eigen::Matrix3d& F,
+                          const Eigen::Ref<const Eigen::Matrix<double, -1, 2, Eigen::RowMajor>>& points,
                           Eigen::Ref<Eigen::Matrix<double, -1, 3, Eigen::RowMajor>> lines);
 
 // Line through F x normalized as above; a NaN line if F x vanishes (x is the epipole).
@@ -40,7 +41,7 @@ inline double pointLineDistance(const Eigen::Vector3d& line, const Eigen::Vector
 // Intersection of two normalized lines. Returns false when they are (nearly) parallel, i.e.
 // |sin(angle)| < min_sin_angle: the intersection is then ill-conditioned and must not be used.
 // `sin_angle` receives |sin(angle between the lines)| either way.
-bool intersectLines(const Eigen::Vector3d& l1, const Eigen::Vector3d& l2, Eigen::Vector2d* point, double* sin_angle,
-                    double min_sin_angle = 1e-9);
+bool intersectLines(const Eigen::Vector3d& l1, const Eigen::Vector3d& l2, Eigen::Vector2d* point,
+                    double* sin_angle, double min_sin_angle = 1e-9);
 
 }  // namespace assys

@@ -53,12 +53,14 @@ class ViewMatcher {
   explicit ViewMatcher(std::vector<CameraModel> cameras);
 
   // Match the corners of all views. @param corners_distorted  one N_v x 2 array per view.
-  std::vector<ViewMatch> match(const std::vector<Eigen::Matrix<double, -1, 2, Eigen::RowMajor>>& corners_distorted,
-                               const MatchOptions& options = {}) const;
+  std::vector<ViewMatch> match(
+      const std::vector<Eigen::Matrix<double, -1, 2, Eigen::RowMajor>>& corners_distorted,
+      const MatchOptions& options = {}) const;
 
   // Same, for corners that are already ideal (undistorted) pixels.
-  std::vector<ViewMatch> matchIdeal(const std::vector<Eigen::Matrix<double, -1, 2, Eigen::RowMajor>>& corners_ideal,
-                                    const MatchOptions& options = {}) const;
+  std::vector<ViewMatch> matchIdeal(
+      const std::vector<Eigen::Matrix<double, -1, 2, Eigen::RowMajor>>& corners_ideal,
+      const MatchOptions& options = {}) const;
 
   int numViews() const { return static_cast<int>(cameras_.size()); }
   // F with x_j^T F x_i = 0.

@@ -105,10 +105,10 @@ struct RobotCapsule {
 // One 26-connected component of OCCUPIED voxels.
 struct VoxelCluster {
   int voxel_count = 0;
-  double volume_mm3 = 0.0;                  // voxel_count * voxel_mm^3
+  double volume_mm3 = 0.0;                                  // voxel_count * voxel_mm^3
   Eigen::Vector3d box_center_mm = Eigen::Vector3d::Zero();  // conservative z-rotated box, world frame
   Eigen::Vector3d box_size_mm = Eigen::Vector3d::Zero();    // along the box's own x, y, z
-  double box_yaw_deg = 0.0;                 // rotation about world z, in [-45, 45)
+  double box_yaw_deg = 0.0;                                 // rotation about world z, in [-45, 45)
   Eigen::Vector3i index_min = Eigen::Vector3i::Zero();      // inclusive voxel index bounds
   Eigen::Vector3i index_max = Eigen::Vector3i::Zero();
   bool seen = false;           // some voxel has evidence > 0 (some camera sees FOREGROUND there)
@@ -121,8 +121,8 @@ struct OccupancyTimings {
 };
 
 struct OccupancyResult {
-  std::vector<uint8_t> grid;      // VoxelState per voxel, flat index as above
-  std::vector<uint8_t> evidence;  // cameras seeing FOREGROUND at the voxel (OCCUPIED voxels only)
+  std::vector<uint8_t> grid;           // VoxelState per voxel, flat index as above
+  std::vector<uint8_t> evidence;       // cameras seeing FOREGROUND at the voxel (OCCUPIED voxels only)
   std::vector<VoxelCluster> clusters;  // largest first
   OccupancyTimings timings;
 };
@@ -139,7 +139,9 @@ class OccupancyGrid {
   int64_t voxelCount() const { return n_voxels_; }
   int cameraCount() const { return static_cast<int>(cameras_.size()); }
   const std::vector<CameraModel>& cameras() const { return cameras_; }
-  int64_t flatIndex(int ix, int iy, int iz) const { return (int64_t(ix) * shape_.y() + iy) * shape_.z() + iz; }
+  int64_t flatIndex(int ix, int iy, int iz) const {
+    return (int64_t(ix) * shape_.y() + iy) * shape_.z() + iz;
+  }
   Eigen::Vector3d voxelCenter(int ix, int iy, int iz) const;
   // Cameras that have each voxel in view (flat index).
   const std::vector<uint8_t>& coverage() const { return coverage_; }
@@ -165,9 +167,9 @@ class OccupancyGrid {
   int64_t n_voxels_ = 0;
   // Per camera: (pixel << shift_bits) | threshold code, or kNotInView.
   std::vector<std::vector<uint32_t>> table_;
-  std::vector<int> pixel_shift_;     // bits of the threshold code (low bits) per camera
-  std::vector<int> threshold_shift_; // threshold = code << threshold_shift_
-  int saturation_px_ = 1;            // S: D is only needed below S, S^2 > every threshold
+  std::vector<int> pixel_shift_;      // bits of the threshold code (low bits) per camera
+  std::vector<int> threshold_shift_;  // threshold = code << threshold_shift_
+  int saturation_px_ = 1;             // S: D is only needed below S, S^2 > every threshold
   std::vector<uint8_t> coverage_;
   std::vector<uint8_t> initial_state_;  // BLIND where coverage is 0, else OCCUPIED
   std::vector<uint8_t> blind_columns_;  // per (ix, iy): the column holds a BLIND voxel

@@ -72,13 +72,13 @@ RouteLengths routeLengths(const Vec3& u, const Vec3& g, double hx, double hy, do
 std::array<bool, 4> cornerReach(const ClearanceModel& model, int k);
 
 struct GoverningView {
-  int box = -1;                  // governing box; -1 when none is within the influence distance
-  double gap = 0.0;              // distance of the TCP to its grown surface, mm
-  Vec3 u{}, ug{};                // TCP and goal in its frame, mm
-  Vec3 half{};                   // its half sizes grown by required(), mm
-  double line_gap = 0.0;         // straight TCP-goal line's gap relative to the goal's (<= slack)
-  double way_top = 0.0;          // top route minus the shorter side route (only if line_gap < 0)
-  double way_turn = 0.0;         // clockwise minus counter-clockwise route (only if line_gap < 0)
+  int box = -1;           // governing box; -1 when none is within the influence distance
+  double gap = 0.0;       // distance of the TCP to its grown surface, mm
+  Vec3 u{}, ug{};         // TCP and goal in its frame, mm
+  Vec3 half{};            // its half sizes grown by required(), mm
+  double line_gap = 0.0;  // straight TCP-goal line's gap relative to the goal's (<= slack)
+  double way_top = 0.0;   // top route minus the shorter side route (only if line_gap < 0)
+  double way_turn = 0.0;  // clockwise minus counter-clockwise route (only if line_gap < 0)
 };
 
 // The governing box seen from the TCP p on the way to goal (world mm): the box whose grown
@@ -93,7 +93,8 @@ GoverningView governingView(const ClearanceModel& model, const std::vector<std::
 // (ex, ey, ez); the TCP's gaps to the grown box's +x, -x, +y, -y faces (gap_px = u_x - hx, ...);
 // the spans |u_x| - hx, |u_y| - hy; the height above its top u_z - hz; its gap; line_gap, way_top,
 // way_turn. Without a governing box: goal minus TCP in the world, far_mm for the nine gaps, 0, 0.
-std::array<double, 14> engineInputs(const GoverningView& view, const Vec3& p, const Vec3& goal, double far_mm);
+std::array<double, 14> engineInputs(const GoverningView& view, const Vec3& p, const Vec3& goal,
+                                    double far_mm);
 
 // assys.transforms.quat_rotate_towards operation by operation (the planner's inner loop calls
 // this one; tests/test_avoidance_route.py checks the two agree bit for bit): turn q about a
@@ -118,14 +119,14 @@ Vec3 wprFromQuat(const Quat& q);
 Vec3 rotvecDeg(const Quat& q0, const Quat& q1);
 
 struct PlanArrays {
-  std::vector<double> poses;        // (N, 6) row-major: x, y, z, W, P, R
-  std::vector<int64_t> commands;    // rows of the commands
-  std::vector<double> increments;   // (N - 1, 5): dx, dy, dz (world mm), rotation vector x, y (deg)
-  std::vector<double> rotations;    // (N - 1, 3): rotation vector (deg)
-  double min_clearance = 0.0;       // ClearanceModel::minBoxClearance over the waypoints
+  std::vector<double> poses;       // (N, 6) row-major: x, y, z, W, P, R
+  std::vector<int64_t> commands;   // rows of the commands
+  std::vector<double> increments;  // (N - 1, 5): dx, dy, dz (world mm), rotation vector x, y (deg)
+  std::vector<double> rotations;   // (N - 1, 3): rotation vector (deg)
+  double min_clearance = 0.0;      // ClearanceModel::minBoxClearance over the waypoints
 };
 
-PlanArrays planArrays(const ClearanceModel& model, const std::vector<Vec3>& points, const std::vector<Quat>& quats,
-                      int decimation);
+PlanArrays planArrays(const ClearanceModel& model, const std::vector<Vec3>& points,
+                      const std::vector<Quat>& quats, int decimation);
 
 }  // namespace assys

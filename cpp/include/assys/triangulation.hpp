@@ -26,8 +26,8 @@ using Matrix34d = Eigen::Matrix<double, 3, 4>;
 // @param projections    one 3x4 P = K[R|t] per view (world frame, mm)
 // @param ideal_pixels   one ideal pixel per view (NaN = not seen)
 // @param point_world    output, mm
-bool triangulatePoint(const std::vector<Matrix34d>& projections, const std::vector<Eigen::Vector2d>& ideal_pixels,
-                      Eigen::Vector3d* point_world);
+bool triangulatePoint(const std::vector<Matrix34d>& projections,
+                      const std::vector<Eigen::Vector2d>& ideal_pixels, Eigen::Vector3d* point_world);
 
 // DLT on the given projection matrices as they are (no world normalization: pass matrices
 // that are already well scaled, e.g. P * T with T from the camera centres). Pixels that are
@@ -39,10 +39,10 @@ bool triangulateDlt(const Matrix34d* projections, const Eigen::Vector2d* ideal_p
 Eigen::Matrix4d worldFromNormalizedFrame(const std::vector<CameraModel>& cameras);
 
 struct TriangulationResult {
-  RowMatrixX3d points;              // N x 3, world mm (NaN where not valid)
-  RowMatrixXd reprojection_error;   // N x n_views, px, in the input pixel space (NaN where not seen)
-  std::vector<uint8_t> in_front;    // N, 1 if the point is in front of every view that sees it
-  std::vector<uint8_t> valid;       // N, 1 if >= 2 views saw it and the solution is finite
+  RowMatrixX3d points;             // N x 3, world mm (NaN where not valid)
+  RowMatrixXd reprojection_error;  // N x n_views, px, in the input pixel space (NaN where not seen)
+  std::vector<uint8_t> in_front;   // N, 1 if the point is in front of every view that sees it
+  std::vector<uint8_t> valid;      // N, 1 if >= 2 views saw it and the solution is finite
 };
 
 // Triangulate N points seen by n_views cameras.
@@ -51,7 +51,7 @@ struct TriangulationResult {
 // @param undistort   true: pixels are distorted (as the camera sees them); they are undistorted
 //                    first and reprojection errors are measured in distorted pixels.
 //                    false: pixels are ideal and distortion is ignored.
-TriangulationResult triangulateCameras(const std::vector<CameraModel>& cameras, const std::vector<RowMatrixX2d>& pixels,
-                                       bool undistort);
+TriangulationResult triangulateCameras(const std::vector<CameraModel>& cameras,
+                                       const std::vector<RowMatrixX2d>& pixels, bool undistort);
 
 }  // namespace assys

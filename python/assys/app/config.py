@@ -15,8 +15,14 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Optional
 
-from ..config_tables import (check_finite, check_integer, check_known_keys, check_non_negative, check_positive,
-                             is_finite_number)
+from ..config_tables import (
+    check_finite,
+    check_integer,
+    check_known_keys,
+    check_non_negative,
+    check_positive,
+    is_finite_number,
+)
 
 try:  # Python 3.11+
     import tomllib
@@ -113,15 +119,35 @@ def parse_cell_config(data: dict, base_dir: Path = Path("."), source: Optional[P
     for required in ("cameras", "robot"):
         if required not in data:
             raise ConfigError(f"[{required}]: missing table (required)")
-    cams = _check_keys(data["cameras"], "cameras", ("urls", "names", "username", "password", "password_env",
-                                                     "calibration", "sync_tolerance_s", "max_age_s", "timeout_s"))
+    cams = _check_keys(
+        data["cameras"],
+        "cameras",
+        (
+            "urls",
+            "names",
+            "username",
+            "password",
+            "password_env",
+            "calibration",
+            "sync_tolerance_s",
+            "max_age_s",
+            "timeout_s",
+        ),
+    )
     urls = cams.get("urls")
-    if not isinstance(urls, list) or len(urls) < 3 or not all(isinstance(u, str) and u.startswith(("http://", "https://"))
-                                                               for u in urls):
+    if (
+        not isinstance(urls, list)
+        or len(urls) < 3
+        or not all(isinstance(u, str) and u.startswith(("http://", "https://")) for u in urls)
+    ):
         raise ConfigError(f"[cameras] urls: must list at least 3 http:// stream URLs, got {urls!r}")
     names = cams.get("names", [f"cam{i + 1}" for i in range(len(urls))])
-    if not isinstance(names, list) or len(names) != len(urls) or len(set(names)) != len(names) \
-            or not all(isinstance(n, str) and n for n in names):
+    if (
+        not isinstance(names, list)
+        or len(names) != len(urls)
+        or len(set(names)) != len(names)
+        or not all(isinstance(n, str) and n for n in names)
+    ):
         raise ConfigError(f"[cameras] names: must be {len(urls)} distinct names, one per URL, got {names!r}")
     password = _take(cams, "cameras", "password", str)
     if "password_env" in cams:
@@ -136,19 +162,26 @@ def parse_cell_config(data: dict, base_dir: Path = Path("."), source: Optional[P
     max_age = _positive(cams, "cameras", "max_age_s", 0.2)
     cam_timeout = _positive(cams, "cameras", "timeout_s", 2.0)
 
-    robot = _check_keys(data["robot"], "robot", ("protocol", "host", "port", "timeout_s", "regular_program",
-                                                  "flange_from_tool"))
+    robot = _check_keys(
+        data["robot"], "robot", ("protocol", "host", "port", "timeout_s", "regular_program", "flange_from_tool")
+    )
     protocol = _take(robot, "robot", "protocol", str, default="assys")
     if protocol not in _PROTOCOLS:
         raise ConfigError(f"[robot] protocol: must be one of {', '.join(_PROTOCOLS)}, got {protocol!r}")
     host = _take(robot, "robot", "host", str, required=True)
-    port = check_integer(robot.get("port", 6000 if protocol == "assys" else 16001), "[robot] port:", 1, 65535,
-                         ConfigError)
+    port = check_integer(
+        robot.get("port", 6000 if protocol == "assys" else 16001), "[robot] port:", 1, 65535, ConfigError
+    )
     robot_timeout = _positive(robot, "robot", "timeout_s", 2.0)
     program = robot.get("regular_program")
-    if (not isinstance(program, list) or not program or not all(
-            isinstance(p, list) and len(p) == 6 and all(is_finite_number(v) for v in p) for p in program)):
-        raise ConfigError(f"[robot] regular_program: must be a list of [x, y, z, w, p, r] poses (mm, deg), got {program!r}")
+    if (
+        not isinstance(program, list)
+        or not program
+        or not all(isinstance(p, list) and len(p) == 6 and all(is_finite_number(v) for v in p) for p in program)
+    ):
+        raise ConfigError(
+            f"[robot] regular_program: must be a list of [x, y, z, w, p, r] poses (mm, deg), got {program!r}"
+        )
     flange = _vector(robot, "robot", "flange_from_tool", 6, default=(0.0, 0.0, 100.0, 0.0, 0.0, 0.0))
 
     tool = _check_keys(data.get("tool", {}), "tool", ("length_mm", "radius_mm"))
@@ -161,8 +194,9 @@ def parse_cell_config(data: dict, base_dir: Path = Path("."), source: Optional[P
     if any(a >= b for a, b in zip(ws_min, ws_max)):
         raise ConfigError(f"[workspace] min_mm {list(ws_min)} must be below max_mm {list(ws_max)} on every axis")
 
-    sup_table = dict(_check_keys(data.get("supervisor", {}), "supervisor",
-                                 [f.name for f in fields(SupervisorConfig)] + ["log"]))
+    sup_table = dict(
+        _check_keys(data.get("supervisor", {}), "supervisor", [f.name for f in fields(SupervisorConfig)] + ["log"])
+    )
     log = sup_table.pop("log", None)
     if log is not None and (not isinstance(log, str) or not log):
         raise ConfigError(f"[supervisor] log: must be a file name, got {log!r}")
@@ -179,8 +213,7 @@ def parse_cell_config(data: dict, base_dir: Path = Path("."), source: Optional[P
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
 
-    av_table = dict(_check_keys(data.get("avoidance", {}), "avoidance",
-                                [f.name for f in fields(AvoidanceConfig)]))
+    av_table = dict(_check_keys(data.get("avoidance", {}), "avoidance", [f.name for f in fields(AvoidanceConfig)]))
     try:
         if "workspace" in av_table:
             ws_table = _check_keys(av_table["workspace"], "avoidance.workspace", [f.name for f in fields(Workspace)])
@@ -197,13 +230,31 @@ def parse_cell_config(data: dict, base_dir: Path = Path("."), source: Optional[P
         raise ConfigError(f"[avoidance] {exc}") from None
 
     return CellConfig(
-        camera_urls=tuple(urls), camera_names=tuple(names), username=_take(cams, "cameras", "username", str),
-        password=password, calibration=calibration, sync_tolerance_s=sync, max_age_s=max_age,
-        camera_timeout_s=cam_timeout, protocol=protocol, robot_host=host, robot_port=port,
-        robot_timeout_s=robot_timeout, regular_program=tuple(tuple(float(v) for v in p) for p in program),
-        flange_from_tool=flange, tool_length_mm=length, tool_radius_mm=radius, workspace_min_mm=ws_min,
-        workspace_max_mm=ws_max, log_path=None if log is None else base_dir / log, supervisor=supervisor,
-        perception=perception, avoidance=avoidance, source=source, raw=data)
+        camera_urls=tuple(urls),
+        camera_names=tuple(names),
+        username=_take(cams, "cameras", "username", str),
+        password=password,
+        calibration=calibration,
+        sync_tolerance_s=sync,
+        max_age_s=max_age,
+        camera_timeout_s=cam_timeout,
+        protocol=protocol,
+        robot_host=host,
+        robot_port=port,
+        robot_timeout_s=robot_timeout,
+        regular_program=tuple(tuple(float(v) for v in p) for p in program),
+        flange_from_tool=flange,
+        tool_length_mm=length,
+        tool_radius_mm=radius,
+        workspace_min_mm=ws_min,
+        workspace_max_mm=ws_max,
+        log_path=None if log is None else base_dir / log,
+        supervisor=supervisor,
+        perception=perception,
+        avoidance=avoidance,
+        source=source,
+        raw=data,
+    )
 
 
 def load_cell_config(path) -> CellConfig:
@@ -258,8 +309,10 @@ class ConfigWatcher:
             self._problem = str(exc)
             return self._problem
         if fresh.raw != self.running.raw:
-            self._problem = (f"{self.path} changed on disk while running; restore it, or restart "
-                             "'assys run' to apply the new configuration")
+            self._problem = (
+                f"{self.path} changed on disk while running; restore it, or restart "
+                "'assys run' to apply the new configuration"
+            )
         else:
             self._problem = ""
         return self._problem

@@ -13,7 +13,7 @@ __all__ = ["follow", "print_timings"]
 
 def _print_transitions(supervisor, seen: int) -> int:
     events = supervisor.log.recent()
-    for event in events[max(0, len(events) - (len(supervisor.visited) - seen)):]:
+    for event in events[max(0, len(events) - (len(supervisor.visited) - seen)) :]:
         print(f"  {event['from']} -> {event['to']}: {event['reason']}", flush=True)
     return len(supervisor.visited)
 
@@ -30,8 +30,11 @@ def follow(supervisor, duration_s) -> None:
         if time.monotonic() - last >= 1.0:
             snap = supervisor.snapshot()
             fps = "/".join(f"{c['fps']:.0f}" for c in snap["cameras"])
-            print(f"[{time.monotonic() - t0:6.1f} s] {snap['state']:<11} fps {fps} set#{snap['frame_seq']} "
-                  f"{snap['reason'][:90]}", flush=True)
+            print(
+                f"[{time.monotonic() - t0:6.1f} s] {snap['state']:<11} fps {fps} set#{snap['frame_seq']} "
+                f"{snap['reason'][:90]}",
+                flush=True,
+            )
             last = time.monotonic()
 
 
@@ -43,5 +46,7 @@ def print_timings(supervisor) -> None:
     for table, row, name, chapter, _ in TABLE_ROWS:
         values = supervisor.timings.values(name)
         if values:
-            print(f"  {table:<10} {row:<58} {sorted(values)[len(values) // 2]:8.2f} / {max(values):8.2f}"
-                  f"   chapter {'-' if chapter is None else f'{chapter:.0f}'}")
+            print(
+                f"  {table:<10} {row:<58} {sorted(values)[len(values) // 2]:8.2f} / {max(values):8.2f}"
+                f"   chapter {'-' if chapter is None else f'{chapter:.0f}'}"
+            )

@@ -25,11 +25,15 @@ __all__ = ["register", "run", "run_scenario", "format_report"]
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("demo", help="run the simulated cell (virtual cameras, virtual robot)",
-                              description="Run assys on the embedded simulated cell; no hardware needed.")
+    p = subparsers.add_parser(
+        "demo",
+        help="run the simulated cell (virtual cameras, virtual robot)",
+        description="Run assys on the embedded simulated cell; no hardware needed.",
+    )
     p.add_argument("--headless", action="store_true", help="no browser; for scripts and CI")
-    p.add_argument("--duration", type=float, default=60.0,
-                   help="wall-clock seconds at most (the scenario takes about 20 s)")
+    p.add_argument(
+        "--duration", type=float, default=60.0, help="wall-clock seconds at most (the scenario takes about 20 s)"
+    )
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="folder for pictures and the event log")
     p.add_argument("--seed", type=int, default=0, help="renderer seed")
     p.add_argument("--fps", type=float, default=10.0, help="camera frame rate (the renderer costs ~10 ms a view)")
@@ -44,8 +48,10 @@ def _status_line(snap: dict, elapsed: float) -> str:
     fps = "/".join(f"{c['fps']:.0f}" for c in snap["cameras"])
     pose = snap["robot"]["tcp_pose"]
     where = "-" if pose is None else f"({pose[0]:.0f},{pose[1]:.0f},{pose[2]:.0f})"
-    return (f"[{elapsed:5.1f} s] {snap['state']:<11} fps {fps} set#{snap['frame_seq']:<4} "
-            f"detect {t.get('detect_median', float('nan')):.0f} ms  tcp {where}  {snap['reason'][:70]}")
+    return (
+        f"[{elapsed:5.1f} s] {snap['state']:<11} fps {fps} set#{snap['frame_seq']:<4} "
+        f"detect {t.get('detect_median', float('nan')):.0f} ms  tcp {where}  {snap['reason'][:70]}"
+    )
 
 
 def format_report(summary: dict) -> str:
@@ -60,20 +66,32 @@ def format_report(summary: dict) -> str:
         top = f"{max(values):.2f}" if values else "-"
         chapter_text = "-" if chapter is None else ("~3300" if name == "still_to_ack" else f"{chapter:.0f}")
         lines.append(f"{table:<11} {row:<58} {chapter_text:>10} {median:>13} {top:>9}")
-    lines += ["", "verdict:",
-              f"  states visited : {' -> '.join(summary['states'])}",
-              f"  scenario done  : {summary['completed']}  (resumed the regular program: {summary['resumed']})",
-              f"  collisions     : {summary['collisions']}",
-              f"  min clearance  : {summary['min_clearance_mm']:.1f} mm (tool capsule to the real box, measured)",
-              f"  box error      : {summary['box_error_mm']:.2f} mm (largest corner distance to the truth)"
-              if summary["box_error_mm"] is not None else "  box error      : no box reconstructed",
-              f"  faults         : {summary['faults'] or 'none'}",
-              f"  verdict        : {'PASS' if summary['passed'] else 'FAIL'}"]
+    lines += [
+        "",
+        "verdict:",
+        f"  states visited : {' -> '.join(summary['states'])}",
+        f"  scenario done  : {summary['completed']}  (resumed the regular program: {summary['resumed']})",
+        f"  collisions     : {summary['collisions']}",
+        f"  min clearance  : {summary['min_clearance_mm']:.1f} mm (tool capsule to the real box, measured)",
+        f"  box error      : {summary['box_error_mm']:.2f} mm (largest corner distance to the truth)"
+        if summary["box_error_mm"] is not None
+        else "  box error      : no box reconstructed",
+        f"  faults         : {summary['faults'] or 'none'}",
+        f"  verdict        : {'PASS' if summary['passed'] else 'FAIL'}",
+    ]
     return "\n".join(lines)
 
 
-def run_scenario(duration_s: float = 60.0, fps: float = 10.0, seed: int = 0, out: Path | None = None,
-                 web: bool = False, web_port: int = 0, status=None, log_path=None) -> dict:
+def run_scenario(
+    duration_s: float = 60.0,
+    fps: float = 10.0,
+    seed: int = 0,
+    out: Path | None = None,
+    web: bool = False,
+    web_port: int = 0,
+    status=None,
+    log_path=None,
+) -> dict:
     """Run the demo scenario once; returns the summary dict (see ``--summary``)."""
     from ..sim.scenario import DemoCell
 
@@ -108,8 +126,7 @@ def run_scenario(duration_s: float = 60.0, fps: float = 10.0, seed: int = 0, out
             if snap["state"] == "FAULT":
                 break
             removed = cell.script.removed_at
-            if (removed is not None and now > removed and snap["state"] == "MONITORING"
-                    and snap["since_s"] > 1.0):
+            if removed is not None and now > removed and snap["state"] == "MONITORING" and snap["since_s"] > 1.0:
                 completed = True
                 break
         snap = supervisor.snapshot()
@@ -123,8 +140,11 @@ def run_scenario(duration_s: float = 60.0, fps: float = 10.0, seed: int = 0, out
     box_error = cell.box_error_mm(boxes[0]) if boxes else None
     faults = [e["reason"] for e in snap["events"] if e["to"] == "FAULT"]
     resumed = any(a == "RESUME" and b == "MONITORING" for a, b in zip(states, states[1:]))
-    timings = {name: supervisor.timings.values(name) for name in sorted(supervisor.timings.as_dict())
-               if not name.endswith("_median")}
+    timings = {
+        name: supervisor.timings.values(name)
+        for name in sorted(supervisor.timings.as_dict())
+        if not name.endswith("_median")
+    }
     summary = {
         "completed": completed,
         "states": states,
@@ -140,8 +160,14 @@ def run_scenario(duration_s: float = 60.0, fps: float = 10.0, seed: int = 0, out
         "wall_s": time.monotonic() - t0,
         "fps": fps,
     }
-    summary["passed"] = bool(completed and summary["collisions"] == 0 and not faults and box_error is not None
-                             and box_error <= 10.0 and summary["resumed"])
+    summary["passed"] = bool(
+        completed
+        and summary["collisions"] == 0
+        and not faults
+        and box_error is not None
+        and box_error <= 10.0
+        and summary["resumed"]
+    )
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         if views_picture is not None:
@@ -154,8 +180,9 @@ def run_scenario(duration_s: float = 60.0, fps: float = 10.0, seed: int = 0, out
             try:
                 from ..avoidance.plot import plot_plan
 
-                summary["plan_picture"] = str(plot_plan(first_plan, out / "fig10.png",
-                                                        title="assys demo: alternative path around the box"))
+                summary["plan_picture"] = str(
+                    plot_plan(first_plan, out / "fig10.png", title="assys demo: alternative path around the box")
+                )
             except ImportError as exc:  # matplotlib is an optional extra
                 summary["plan_picture"] = f"not drawn: {exc}"
     return summary
@@ -167,9 +194,16 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if not args.headless and not args.web:
         print("note: no window of its own; use --web for the live dashboard", flush=True)
-    summary = run_scenario(duration_s=args.duration, fps=args.fps, seed=args.seed, out=args.out, web=args.web,
-                           web_port=args.web_port, status=lambda line: print(line, flush=True),
-                           log_path=args.out / "events.jsonl")
+    summary = run_scenario(
+        duration_s=args.duration,
+        fps=args.fps,
+        seed=args.seed,
+        out=args.out,
+        web=args.web,
+        web_port=args.web_port,
+        status=lambda line: print(line, flush=True),
+        log_path=args.out / "events.jsonl",
+    )
     print(format_report(summary))
     for key in ("views_picture", "plan_picture"):
         if key in summary:

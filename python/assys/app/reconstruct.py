@@ -14,14 +14,14 @@ from pathlib import Path
 
 import numpy as np
 
-
 __all__ = ["register", "run", "write_occupancy_pictures"]
 
 
 def register(subparsers) -> None:
     """Add ``reconstruct`` to the assys CLI."""
-    p = subparsers.add_parser("reconstruct", help="reconstruct the obstacle once and write overlay and 3D pictures",
-                              description=__doc__)
+    p = subparsers.add_parser(
+        "reconstruct", help="reconstruct the obstacle once and write overlay and 3D pictures", description=__doc__
+    )
     p.add_argument("--rig", type=Path, help="rig file (default: the simulated cell's rig)")
     p.add_argument("--background", nargs="+", type=Path, metavar="IMAGE", help="empty-cell frames, one per camera")
     p.add_argument("--images", nargs="+", type=Path, metavar="IMAGE", help="frames with the obstacle, one per camera")
@@ -61,25 +61,41 @@ def write_occupancy_pictures(out: Path, frames, rig, detector, watch, result, tr
         obstacles = list(getattr(result, "obstacles", None) or [c.box for c in occ.clusters])
         precise = list(getattr(result, "precise", None) or [False] * len(obstacles))
         n_precise = sum(bool(p) for p in precise)
-        title = (f"{len(obstacles)} obstacle(s), {n_precise} precise box(es); "
-                 f"{len(occ.clusters)} cluster(s) of occupied voxels")
-        picture = occupancy_views(occ.grid, occ.origin_mm, occ.voxel_mm, obstacles, evidence=occ.evidence,
-                                  truth=truth_boxes, cameras=rig.cameras, title=title)
+        title = (
+            f"{len(obstacles)} obstacle(s), {n_precise} precise box(es); "
+            f"{len(occ.clusters)} cluster(s) of occupied voxels"
+        )
+        picture = occupancy_views(
+            occ.grid,
+            occ.origin_mm,
+            occ.voxel_mm,
+            obstacles,
+            evidence=occ.evidence,
+            truth=truth_boxes,
+            cameras=rig.cameras,
+            title=title,
+        )
         path = out / "occupancy.png"
         cv2.imwrite(str(path), picture.image)
         written.append(path)
         labels = list(getattr(watch, "labels", None) or [None] * len(frames))
-        over = occupancy_over_views(frames, rig.cameras, occ.grid, occ.origin_mm, occ.voxel_mm, obstacles,
-                                    labels=labels, evidence=occ.evidence)
+        over = occupancy_over_views(
+            frames, rig.cameras, occ.grid, occ.origin_mm, occ.voxel_mm, obstacles, labels=labels, evidence=occ.evidence
+        )
         path = out / "occupancy_views.png"
         cv2.imwrite(str(path), over)
         written.append(path)
     grid = getattr(getattr(detector, "watcher", None), "occupancy", None)
     if grid is not None and hasattr(grid, "coverage"):
         below = grid.coverage_summary()[-1]
-        picture = coverage_map(grid.coverage, grid.origin_mm, grid.voxel_mm, cameras=rig.cameras,
-                               title=f"camera coverage of the guarded volume: {100 * below.fraction_below_two:.1f} % "
-                                     f"seen by fewer than two cameras, {100 * below.fraction_blind:.1f} % by none")
+        picture = coverage_map(
+            grid.coverage,
+            grid.origin_mm,
+            grid.voxel_mm,
+            cameras=rig.cameras,
+            title=f"camera coverage of the guarded volume: {100 * below.fraction_below_two:.1f} % "
+            f"seen by fewer than two cameras, {100 * below.fraction_blind:.1f} % by none",
+        )
         path = out / "coverage.png"
         cv2.imwrite(str(path), picture.image)
         written.append(path)
@@ -119,8 +135,12 @@ def run(args: argparse.Namespace) -> int:
     cv2.imwrite(str(views), draw_reconstruction(frames, rig, result, watch))
     plot = plot_reconstruction_3d(result, rig, args.out / "box3d.png", truth)
     pictures = [views, plot] + write_occupancy_pictures(args.out, frames, rig, detector, watch, result, truth)
-    summary = {"ok": result.ok, "reason": result.reason, "box": result.box.to_dict() if result.box else None,
-               "timings_ms": result.timings_ms}
+    summary = {
+        "ok": result.ok,
+        "reason": result.reason,
+        "box": result.box.to_dict() if result.box else None,
+        "timings_ms": result.timings_ms,
+    }
     if truth is not None:
         summary["truth"] = truth.to_dict()
     print(json.dumps(summary, indent=2))

@@ -19,12 +19,16 @@ __all__ = ["register"]
 
 def register(subparsers) -> None:
     """Add ``replay`` to the assys CLI."""
-    r = subparsers.add_parser("replay", help="run the pipeline on a recorded camera session",
-                              description="Serve a recording (assys record-cameras) through virtual cameras and "
-                                          "run the supervisor on it, the virtual controller standing in for the robot.")
+    r = subparsers.add_parser(
+        "replay",
+        help="run the pipeline on a recorded camera session",
+        description="Serve a recording (assys record-cameras) through virtual cameras and "
+        "run the supervisor on it, the virtual controller standing in for the robot.",
+    )
     r.add_argument("folder", type=Path, help="recording folder (index.csv, session.json, one folder per camera)")
-    r.add_argument("--calibration", type=Path, default=None,
-                   help="rig calibration YAML (default: the simulated cell's rig)")
+    r.add_argument(
+        "--calibration", type=Path, default=None, help="rig calibration YAML (default: the simulated cell's rig)"
+    )
     r.add_argument("--log", type=Path, default=None, help="JSON-lines event log")
     r.set_defaults(func=_replay)
 
@@ -50,8 +54,11 @@ def _replay(args: argparse.Namespace) -> int:
         print(f"assys replay: error: {exc}", file=sys.stderr)
         return 1
     if len(calibration) != len(recording.cameras):
-        print(f"assys replay: error: the recording has {len(recording.cameras)} cameras, the calibration "
-              f"{len(calibration)}", file=sys.stderr)
+        print(
+            f"assys replay: error: the recording has {len(recording.cameras)} cameras, the calibration "
+            f"{len(calibration)}",
+            file=sys.stderr,
+        )
         return 1
     period = recording.period_s
     duration = recording.duration_s + 1.0  # recorded timing, gaps included
@@ -59,13 +66,21 @@ def _replay(args: argparse.Namespace) -> int:
     controller = VirtualController(port=0, rmi_port=None)
     ports = controller.start()
     try:
-        streams = [MjpegCamera(c.url("mjpg"), name=name, timeout_s=1.0)
-                   for c, name in zip(cameras, recording.cameras)]
+        streams = [MjpegCamera(c.url("mjpg"), name=name, timeout_s=1.0) for c, name in zip(cameras, recording.cameras)]
         rig = SyncedRig(streams, sync_tolerance_s=0.6 * period, max_age_s=3.0 * period)
-        supervisor = Supervisor(rig, calibration, AssysLink(port=ports["assys"]), controller.regular_program,
-                                config=SupervisorConfig(frame_timeout_s=3.0 * period), log_path=args.log)
-        print(f"replaying {len(recording)} sets of {', '.join(recording.cameras)} at {1 / period:.1f} fps "
-              f"({duration:.0f} s)", flush=True)
+        supervisor = Supervisor(
+            rig,
+            calibration,
+            AssysLink(port=ports["assys"]),
+            controller.regular_program,
+            config=SupervisorConfig(frame_timeout_s=3.0 * period),
+            log_path=args.log,
+        )
+        print(
+            f"replaying {len(recording)} sets of {', '.join(recording.cameras)} at {1 / period:.1f} fps "
+            f"({duration:.0f} s)",
+            flush=True,
+        )
         supervisor.start()
         try:
             follow(supervisor, duration)

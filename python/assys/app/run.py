@@ -20,9 +20,12 @@ __all__ = ["build_link", "build_supervisor", "register"]
 
 def register(subparsers) -> None:
     """Add ``run`` to the assys CLI."""
-    p = subparsers.add_parser("run", help="run assys on a real cell described by a TOML file",
-                              description="Run the supervisor against the cameras and the robot controller of "
-                                          "a cell TOML file (see docs/cell.example.toml).")
+    p = subparsers.add_parser(
+        "run",
+        help="run assys on a real cell described by a TOML file",
+        description="Run the supervisor against the cameras and the robot controller of "
+        "a cell TOML file (see docs/cell.example.toml).",
+    )
     p.add_argument("--config", type=Path, required=True, help="cell TOML file")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: Ctrl-C)")
     p.add_argument("--check", action="store_true", help="only validate the file and print what it describes")
@@ -39,8 +42,12 @@ def build_link(cell: CellConfig):
 
     if cell.protocol == "assys":
         return AssysLink(cell.robot_host, cell.robot_port, timeout_s=cell.robot_timeout_s)
-    return RmiLink(cell.robot_host, cell.robot_port, regular_program=[list(p) for p in cell.regular_program],
-                   timeout_s=cell.robot_timeout_s)
+    return RmiLink(
+        cell.robot_host,
+        cell.robot_port,
+        regular_program=[list(p) for p in cell.regular_program],
+        timeout_s=cell.robot_timeout_s,
+    )
 
 
 def build_supervisor(cell: CellConfig, config_watch: bool = True, log_path=None):
@@ -56,19 +63,32 @@ def build_supervisor(cell: CellConfig, config_watch: bool = True, log_path=None)
     except ValueError as exc:
         raise ConfigError(f"[cameras] calibration: {exc}") from None
     if len(calibration) != len(cell.camera_urls):
-        raise ConfigError(f"[cameras] calibration: {cell.calibration} has {len(calibration)} cameras, "
-                          f"urls lists {len(cell.camera_urls)}")
-    cams = [MjpegCamera(url, cell.username, cell.password, name=name, timeout_s=cell.camera_timeout_s)
-            for url, name in zip(cell.camera_urls, cell.camera_names)]
+        raise ConfigError(
+            f"[cameras] calibration: {cell.calibration} has {len(calibration)} cameras, "
+            f"urls lists {len(cell.camera_urls)}"
+        )
+    cams = [
+        MjpegCamera(url, cell.username, cell.password, name=name, timeout_s=cell.camera_timeout_s)
+        for url, name in zip(cell.camera_urls, cell.camera_names)
+    ]
     rig = SyncedRig(cams, sync_tolerance_s=cell.sync_tolerance_s, max_age_s=cell.max_age_s)
     regular = [list(p) for p in cell.regular_program]
     link = build_link(cell)
     kinematics = ArmKinematics(flange_from_tool_pose=list(cell.flange_from_tool))
     watcher = ConfigWatcher(cell.source, cell) if (config_watch and cell.source is not None) else None
-    return Supervisor(rig, calibration, link, regular, config=cell.supervisor, perception=cell.perception,
-                      avoidance=cell.avoidance, tool=Tool(cell.tool_length_mm, cell.tool_radius_mm),
-                      kinematics=kinematics, log_path=log_path or cell.log_path,
-                      config_problem=None if watcher is None else watcher.problem)
+    return Supervisor(
+        rig,
+        calibration,
+        link,
+        regular,
+        config=cell.supervisor,
+        perception=cell.perception,
+        avoidance=cell.avoidance,
+        tool=Tool(cell.tool_length_mm, cell.tool_radius_mm),
+        kinematics=kinematics,
+        log_path=log_path or cell.log_path,
+        config_problem=None if watcher is None else watcher.problem,
+    )
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -78,9 +98,11 @@ def _run(args: argparse.Namespace) -> int:
         print(f"assys run: error: {exc}", file=sys.stderr)
         return 1
     if args.check:
-        print(f"{args.config}: valid. cameras {', '.join(cell.camera_names)}; calibration {cell.calibration}; "
-              f"robot {cell.protocol}://{cell.robot_host}:{cell.robot_port}; regular program "
-              f"{len(cell.regular_program)} poses; tool {cell.tool_length_mm:.0f} x {cell.tool_radius_mm:.0f} mm")
+        print(
+            f"{args.config}: valid. cameras {', '.join(cell.camera_names)}; calibration {cell.calibration}; "
+            f"robot {cell.protocol}://{cell.robot_host}:{cell.robot_port}; regular program "
+            f"{len(cell.regular_program)} poses; tool {cell.tool_length_mm:.0f} x {cell.tool_radius_mm:.0f} mm"
+        )
         return 0
     try:
         supervisor = build_supervisor(cell)

@@ -38,9 +38,9 @@ import numpy as np
 from .. import _core
 from ..box import Box
 from ..config_tables import check_finite, check_non_negative, check_positive
-from ..transforms import matrix_from_pose
+
 # the pose functions callers used to take from here (they live in assys.transforms)
-from ..transforms import matrix_from_quat, quat_from_matrix, quat_from_pose, quat_slerp  # noqa: F401
+from ..transforms import matrix_from_pose, matrix_from_quat, quat_from_matrix, quat_from_pose, quat_slerp  # noqa: F401
 
 __all__ = [
     "Tool",
@@ -105,9 +105,13 @@ class Workspace:
     wrist_offset_mm: float = 100.0
 
     def __post_init__(self):
-        for name, check in (("floor_z_mm", check_finite), ("floor_clearance_mm", check_non_negative),
-                            ("reach_mm", check_positive), ("shoulder_height_mm", check_finite),
-                            ("wrist_offset_mm", check_non_negative)):
+        for name, check in (
+            ("floor_z_mm", check_finite),
+            ("floor_clearance_mm", check_non_negative),
+            ("reach_mm", check_positive),
+            ("shoulder_height_mm", check_finite),
+            ("wrist_offset_mm", check_non_negative),
+        ):
             object.__setattr__(self, name, check(getattr(self, name), f"Workspace {name}"))
 
 
@@ -194,9 +198,17 @@ class ClearanceModel(_core.ClearanceModel):
             raise ValueError(f"workspace must be a Workspace, got {type(workspace).__name__}")
         margin = check_non_negative(clearance_mm, "clearance_mm")
         ws = workspace
-        super().__init__([(b._frame[:3], tuple(b.size_mm.tolist()), b.yaw_deg) for b in boxes],
-                         tool.length_mm, tool.radius_mm, margin, ws.floor_z_mm, ws.floor_clearance_mm,
-                         ws.reach_mm, ws.shoulder_height_mm, ws.wrist_offset_mm)
+        super().__init__(
+            [(b._frame[:3], tuple(b.size_mm.tolist()), b.yaw_deg) for b in boxes],
+            tool.length_mm,
+            tool.radius_mm,
+            margin,
+            ws.floor_z_mm,
+            ws.floor_clearance_mm,
+            ws.reach_mm,
+            ws.shoulder_height_mm,
+            ws.wrist_offset_mm,
+        )
         self.boxes = boxes
         self.tool = tool
         self.clearance_mm = margin
@@ -206,5 +218,6 @@ class ClearanceModel(_core.ClearanceModel):
         self.names: List[str] = [f"box {i}" for i in range(len(boxes))] + ["floor", "reach"]
 
     def __repr__(self) -> str:
-        return (f"ClearanceModel({len(self.boxes)} boxes, {self.tool}, clearance_mm={self.clearance_mm}, "
-                f"{self.workspace})")
+        return (
+            f"ClearanceModel({len(self.boxes)} boxes, {self.tool}, clearance_mm={self.clearance_mm}, {self.workspace})"
+        )

@@ -19,9 +19,11 @@ __all__ = ["register"]
 def register(subparsers) -> None:
     """Add ``plan-demo`` to the main parser's subcommands."""
     p = subparsers.add_parser(
-        "plan-demo", help="plan an avoidance path around a box and draw it (chapter Fig. 10)",
+        "plan-demo",
+        help="plan an avoidance path around a box and draw it (chapter Fig. 10)",
         description="Plan the fuzzy alternative path for the chapter-like scene (or a suite scene "
-                    "with --seed), print a summary and write a PNG with --out.")
+        "with --seed), print a summary and write a PNG with --out.",
+    )
     p.add_argument("--seed", type=int, default=None, help="use scene SEED of the 5,000-scene suite")
     p.add_argument("--out", default=None, help="PNG file to write (needs the 'plot' extra)")
     p.add_argument("--decimation", type=int, default=4, help="send every N-th waypoint (default 4)")
@@ -44,9 +46,12 @@ def _plan_demo(args: argparse.Namespace) -> int:
         print(json.dumps(plan.to_dict(), indent=1))
     else:
         print(f"{'reached' if plan.reached else 'NOT reached'}: {plan.reason}")
-        print(f"steps {plan.steps}, commands {len(plan.commands)}, path {plan.path_length_mm:.0f} mm, "
-              f"min clearance {plan.min_clearance_mm:.1f} mm (margin {cfg.clearance_mm:g} mm)")
+        print(
+            f"steps {plan.steps}, commands {len(plan.commands)}, path {plan.path_length_mm:.0f} mm, "
+            f"min clearance {plan.min_clearance_mm:.1f} mm (margin {cfg.clearance_mm:g} mm)"
+        )
     if args.out:
         from .plot import plot_plan
+
         print(f"wrote {plot_plan(plan, args.out)}")
     return 0 if plan.reached else 1

@@ -98,8 +98,9 @@ def read_fll(text: str) -> Engine:
                 engine.description = value
         elif key in _FIXED_KEYS:
             if value not in _FIXED_KEYS[key]:
-                raise FuzzyConfigError(f"{where}: '{key}: {value}' is not supported "
-                                       f"(this engine implements {sorted(_FIXED_KEYS[key])})")
+                raise FuzzyConfigError(
+                    f"{where}: '{key}: {value}' is not supported (this engine implements {sorted(_FIXED_KEYS[key])})"
+                )
         elif key == "range":
             if not section or section[0] not in ("input", "output"):
                 raise FuzzyConfigError(f"{where}: 'range' outside a variable")
@@ -122,8 +123,9 @@ def read_fll(text: str) -> Engine:
                 raise FuzzyConfigError(f"{where}: 'term' outside a variable")
             parts = value.split()
             if len(parts) < 2 or parts[1] not in TERM_KINDS:
-                raise FuzzyConfigError(f"{where}: term must read 'name Kind params...', Kind one of "
-                                       f"{sorted(TERM_KINDS)}, got {value!r}")
+                raise FuzzyConfigError(
+                    f"{where}: term must read 'name Kind params...', Kind one of {sorted(TERM_KINDS)}, got {value!r}"
+                )
             cls, n_params = TERM_KINDS[parts[1]]
             params = [_number(p, where) for p in parts[2:]]
             if len(params) != n_params:
@@ -173,19 +175,34 @@ def write_fll(engine: Engine) -> str:
     if engine.description:
         out.append(f"  description: {engine.description}")
     for var in engine.inputs.values():
-        out += [f"InputVariable: {var.name}", "  enabled: true",
-                f"  range: {_fmt(var.minimum)} {_fmt(var.maximum)}", "  lock-range: false"]
+        out += [
+            f"InputVariable: {var.name}",
+            "  enabled: true",
+            f"  range: {_fmt(var.minimum)} {_fmt(var.maximum)}",
+            "  lock-range: false",
+        ]
         out += [f"  term: {t.name} {t.kind} {' '.join(_fmt(p) for p in t.parameters())}" for t in var.terms]
     for var in engine.outputs.values():
-        out += [f"OutputVariable: {var.name}", "  enabled: true",
-                f"  range: {_fmt(var.minimum)} {_fmt(var.maximum)}", "  lock-range: false",
-                "  aggregation: Maximum", "  defuzzifier: WeightedAverage TakagiSugeno",
-                f"  default: {_fmt(var.default)}", "  lock-previous: false"]
+        out += [
+            f"OutputVariable: {var.name}",
+            "  enabled: true",
+            f"  range: {_fmt(var.minimum)} {_fmt(var.maximum)}",
+            "  lock-range: false",
+            "  aggregation: Maximum",
+            "  defuzzifier: WeightedAverage TakagiSugeno",
+            f"  default: {_fmt(var.default)}",
+            "  lock-previous: false",
+        ]
         out += [f"  term: {t.name} {t.kind} {_fmt(t.value)}" for t in var.terms]
     for block in engine.blocks:
-        out += [f"RuleBlock: {block.name}", "  enabled: true", f"  conjunction: {block.conjunction}",
-                f"  disjunction: {block.disjunction}", "  implication: AlgebraicProduct",
-                "  activation: General"]
+        out += [
+            f"RuleBlock: {block.name}",
+            "  enabled: true",
+            f"  conjunction: {block.conjunction}",
+            f"  disjunction: {block.disjunction}",
+            "  implication: AlgebraicProduct",
+            "  activation: General",
+        ]
         out += [f"  rule: {r.text}" for r in block.rules]
     return "\n".join(out) + "\n"
 

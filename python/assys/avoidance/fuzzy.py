@@ -52,8 +52,7 @@ def _check_params(kind: str, name: str, params: Sequence[float]) -> None:
             raise FuzzyConfigError(f"{kind} term '{name}' has a NaN parameter: {list(params)}")
     if any(params[i] > params[i + 1] for i in range(len(params) - 1)):
         raise FuzzyConfigError(
-            f"{kind} term '{name}' needs non-decreasing vertices, got {list(params)} "
-            "(a negative width is not a shape)"
+            f"{kind} term '{name}' needs non-decreasing vertices, got {list(params)} (a negative width is not a shape)"
         )
 
 
@@ -169,8 +168,9 @@ class _Variable:
         self.name = name
         self.minimum, self.maximum = float(minimum), float(maximum)
         if not self.minimum < self.maximum:
-            raise FuzzyConfigError(f"variable '{name}' range must have minimum < maximum, got "
-                                   f"[{self.minimum}, {self.maximum}]")
+            raise FuzzyConfigError(
+                f"variable '{name}' range must have minimum < maximum, got [{self.minimum}, {self.maximum}]"
+            )
         self.terms: List[Term] = []
         for t in terms:
             self.add_term(t)
@@ -185,8 +185,9 @@ class _Variable:
         for t in self.terms:
             if t.name == name:
                 return t
-        raise FuzzyConfigError(f"variable '{self.name}' has no term '{name}' "
-                               f"(terms: {', '.join(t.name for t in self.terms)})")
+        raise FuzzyConfigError(
+            f"variable '{self.name}' has no term '{name}' (terms: {', '.join(t.name for t in self.terms)})"
+        )
 
 
 class InputVariable(_Variable):
@@ -202,8 +203,9 @@ class InputVariable(_Variable):
             raise FuzzyConfigError(f"input variable '{self.name}' has no terms")
         for t in self.terms:
             if isinstance(t, Constant):
-                raise FuzzyConfigError(f"input variable '{self.name}' term '{t.name}' is a Constant; "
-                                       "Constants are Sugeno outputs")
+                raise FuzzyConfigError(
+                    f"input variable '{self.name}' term '{t.name}' is a Constant; Constants are Sugeno outputs"
+                )
         lo, hi = self.minimum, self.maximum
         pts = sorted({p for t in self.terms for p in t.breakpoints()} | {lo, hi})
         pts = [p for p in pts if math.isfinite(p)]
@@ -227,8 +229,7 @@ class OutputVariable(_Variable):
     ``default`` is returned when no rule fires (the output stays "no action").
     """
 
-    def __init__(self, name: str, minimum: float, maximum: float, terms: Iterable[Term] = (),
-                 default: float = 0.0):
+    def __init__(self, name: str, minimum: float, maximum: float, terms: Iterable[Term] = (), default: float = 0.0):
         super().__init__(name, minimum, maximum, terms)
         self.default = float(default)
 
@@ -237,11 +238,14 @@ class OutputVariable(_Variable):
             raise FuzzyConfigError(f"output variable '{self.name}' has no terms")
         for t in self.terms:
             if not isinstance(t, Constant):
-                raise FuzzyConfigError(f"output variable '{self.name}' term '{t.name}' must be a Constant "
-                                       f"(Sugeno singleton), got {t.kind}")
+                raise FuzzyConfigError(
+                    f"output variable '{self.name}' term '{t.name}' must be a Constant (Sugeno singleton), got {t.kind}"
+                )
             if not self.minimum <= t.value <= self.maximum:
-                raise FuzzyConfigError(f"output variable '{self.name}' term '{t.name}' = {t.value} lies "
-                                       f"outside the range [{self.minimum}, {self.maximum}]")
+                raise FuzzyConfigError(
+                    f"output variable '{self.name}' term '{t.name}' = {t.value} lies "
+                    f"outside the range [{self.minimum}, {self.maximum}]"
+                )
 
 
 # --- rules ------------------------------------------------------------------------------------
@@ -283,7 +287,7 @@ class Rule:
         self.antecedent = self._parse_or()
         if self._pos != len(self._tokens):
             raise FuzzyConfigError(f"rule antecedent has unexpected {self._tokens[self._pos]!r}: {self.text!r}")
-        rest = tokens[split + 1:]
+        rest = tokens[split + 1 :]
         self.weight = 1.0
         if "with" in rest:
             w = rest.index("with")
@@ -301,9 +305,9 @@ class Rule:
         while i < len(rest):
             if len(rest) - i < 3:
                 raise FuzzyConfigError(f"consequent must read 'VAR is TERM': {self.text!r}")
-            var, is_, term = rest[i:i + 3]
+            var, is_, term = rest[i : i + 3]
             if is_ != "is":
-                raise FuzzyConfigError(f"consequent must read 'VAR is TERM', got {' '.join(rest[i:i+3])!r}")
+                raise FuzzyConfigError(f"consequent must read 'VAR is TERM', got {' '.join(rest[i : i + 3])!r}")
             if var not in outputs:
                 raise FuzzyConfigError(f"rule uses unknown output variable '{var}': {self.text!r}")
             self.consequents.append((outputs[var], outputs[var].term(term)))
@@ -348,7 +352,8 @@ class Rule:
         if tok == "not":
             raise FuzzyConfigError(
                 f"prefix 'not' is not FLL (fuzzylite only has the hedge 'VAR is not TERM'; split "
-                f"'not (a and b)' into rules by De Morgan's laws): {self.text!r}")
+                f"'not (a and b)' into rules by De Morgan's laws): {self.text!r}"
+            )
         if tok == "(":
             node = self._parse_or()
             if self._next() != ")":
@@ -397,15 +402,18 @@ SNORMS = {"Maximum": max, "AlgebraicSum": lambda a, b: a + b - a * b}
 class RuleBlock:
     """A named list of rules sharing a conjunction (T-norm) and a disjunction (S-norm)."""
 
-    def __init__(self, name: str, rules: Iterable[Rule] = (), conjunction: str = "AlgebraicProduct",
-                 disjunction: str = "Maximum"):
+    def __init__(
+        self, name: str, rules: Iterable[Rule] = (), conjunction: str = "AlgebraicProduct", disjunction: str = "Maximum"
+    ):
         _check_name("rule block", name)
         if conjunction not in TNORMS:
-            raise FuzzyConfigError(f"rule block '{name}': unknown conjunction {conjunction!r} "
-                                   f"(choose one of {sorted(TNORMS)})")
+            raise FuzzyConfigError(
+                f"rule block '{name}': unknown conjunction {conjunction!r} (choose one of {sorted(TNORMS)})"
+            )
         if disjunction not in SNORMS:
-            raise FuzzyConfigError(f"rule block '{name}': unknown disjunction {disjunction!r} "
-                                   f"(choose one of {sorted(SNORMS)})")
+            raise FuzzyConfigError(
+                f"rule block '{name}': unknown disjunction {disjunction!r} (choose one of {sorted(SNORMS)})"
+            )
         self.name = name
         self.conjunction, self.disjunction = conjunction, disjunction
         self.rules: List[Rule] = list(rules)
@@ -442,8 +450,9 @@ class Engine:
         self._compiled = None
         return var
 
-    def add_block(self, name: str, rules: Iterable[str] = (), conjunction: str = "AlgebraicProduct",
-                  disjunction: str = "Maximum") -> RuleBlock:
+    def add_block(
+        self, name: str, rules: Iterable[str] = (), conjunction: str = "AlgebraicProduct", disjunction: str = "Maximum"
+    ) -> RuleBlock:
         block = RuleBlock(name, [], conjunction, disjunction)
         for text in rules:
             block.rules.append(Rule(text, self.inputs, self.outputs))
@@ -519,8 +528,9 @@ class Engine:
             wanted = tuple(peaks)
             unknown = [n for n in wanted if n not in self.outputs]
             if unknown:
-                raise FuzzyConfigError(f"compile(peaks=...) names unknown outputs {unknown}; "
-                                       f"the engine has {list(self.outputs)}")
+                raise FuzzyConfigError(
+                    f"compile(peaks=...) names unknown outputs {unknown}; the engine has {list(self.outputs)}"
+                )
             base = self.compile()
             variants = base.__dict__.setdefault("variants", {})  # dropped with the base on any edit
             run = variants.get(wanted)
@@ -549,8 +559,10 @@ class Engine:
                 a, b, c = term.a, term.b, term.c
                 rise = f"({x} - {num(a)}) / {num(b - a)}" if b > a else "1.0"
                 fall = f"({num(c)} - {x}) / {num(c - b)}" if c > b else "1.0"
-                return (f"(1.0 if {x} == {num(b)} else 0.0) if ({x} <= {num(a)} or {x} >= {num(c)}) else "
-                        f"(({rise}) if {x} < {num(b)} else (({fall}) if {x} > {num(b)} else 1.0))")
+                return (
+                    f"(1.0 if {x} == {num(b)} else 0.0) if ({x} <= {num(a)} or {x} >= {num(c)}) else "
+                    f"(({rise}) if {x} < {num(b)} else (({fall}) if {x} > {num(b)} else 1.0))"
+                )
             a, b, c, d = term.a, term.b, term.c, term.d
             if b == -INF:
                 left = "1.0"
@@ -652,6 +664,7 @@ class Engine:
             for key in keys:
                 a = slot_names[key]
                 lines.append(f"{indent}if {code} > {a}: {a} = {code}")
+
         def product(a: str, v: float) -> str:
             # a slot is finite and >= +0.0, so a * +0.0 is exactly +0.0: the literal saves the multiply
             return "0.0" if v == 0.0 and math.copysign(1.0, v) > 0.0 else f"{a} * {num(v)}"
@@ -679,7 +692,9 @@ class Engine:
         peaks = [peak_of[n] for n in (out_names if wanted is None else wanted)]
         lines.append(f"    return [{', '.join(outs)}], [{', '.join(peaks)}]")
         namespace: Dict[str, object] = {}
-        exec(compile("\n".join(lines), f"<fuzzy engine {self.name}>", "exec"), namespace)  # generated from validated numbers and names only
+        exec(
+            compile("\n".join(lines), f"<fuzzy engine {self.name}>", "exec"), namespace
+        )  # generated from validated numbers and names only
         if wanted is None:
             self._source = "\n".join(lines)
         return namespace["_run"]
@@ -692,6 +707,7 @@ class Engine:
             acts = self.activations(crisp)
             res = self.process(crisp)
             return [res[n] for n in out_names], [max(acts[n].values(), default=0.0) for n in names]
+
         return run
 
     @staticmethod

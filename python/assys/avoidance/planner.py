@@ -43,16 +43,37 @@ from .clearance import ClearanceModel, Tool, Workspace
 from .fll import load_fll
 from .fuzzy import Engine, FuzzyConfigError, Trapezoid, Triangle
 
-__all__ = ["AvoidanceConfig", "AvoidancePlan", "plan_avoidance", "default_engine", "DEFAULT_RULE_BASE",
-           "ENGINE_INPUTS", "ENGINE_OUTPUTS"]
+__all__ = [
+    "AvoidanceConfig",
+    "AvoidancePlan",
+    "plan_avoidance",
+    "default_engine",
+    "DEFAULT_RULE_BASE",
+    "ENGINE_INPUTS",
+    "ENGINE_OUTPUTS",
+]
 
 DEFAULT_RULE_BASE = Path(__file__).with_name("default.fll")
 
 #: Inputs the planner feeds the engine (all mm, governing box frame), in this order; their
 #: meaning is documented at the top of ``default.fll``. ``way_top`` and ``way_turn`` are
 #: computed only while ``line_gap < 0`` (0 otherwise).
-ENGINE_INPUTS = ("ex", "ey", "ez", "gap_px", "gap_nx", "gap_py", "gap_ny", "span_x", "span_y", "gap_top",
-                 "gap_box", "line_gap", "way_top", "way_turn")
+ENGINE_INPUTS = (
+    "ex",
+    "ey",
+    "ez",
+    "gap_px",
+    "gap_nx",
+    "gap_py",
+    "gap_ny",
+    "span_x",
+    "span_y",
+    "gap_top",
+    "gap_box",
+    "line_gap",
+    "way_top",
+    "way_turn",
+)
 #: Outputs the planner reads: increments (mm, box frame) and tool tilts (deg, box's fixed axes).
 ENGINE_OUTPUTS = ("dx", "dy", "dz", "rx", "ry")
 
@@ -63,8 +84,9 @@ _FAR = 1.0e6  # free gap used when no box is within the influence distance; also
 _ONE_DEG = math.radians(1.0)
 
 
-def route_lengths(u, g, hx: float, hy: float, hz: float,
-                  corner_ok=(True, True, True, True)) -> Tuple[float, float, float]:
+def route_lengths(
+    u, g, hx: float, hy: float, hz: float, corner_ok=(True, True, True, True)
+) -> Tuple[float, float, float]:
     """Approximate path lengths (mm) from ``u`` to ``g`` over the top, counter-clockwise and
     clockwise around the box ``|x| <= hx, |y| <= hy, z <= hz`` (box frame, grown by the clearance).
 
@@ -76,8 +98,9 @@ def route_lengths(u, g, hx: float, hy: float, hz: float,
     (hx, -hy), (hx, hy), (-hx, hy), (-hx, -hy)). The computation is the C++ core's
     (``cpp/include/assys/route.hpp``); the planner reads it through :class:`_core.RouteView`.
     """
-    return _core.route_lengths(tuple(map(float, u)), tuple(map(float, g)), float(hx), float(hy), float(hz),
-                               tuple(bool(c) for c in corner_ok))
+    return _core.route_lengths(
+        tuple(map(float, u)), tuple(map(float, g)), float(hx), float(hy), float(hz), tuple(bool(c) for c in corner_ok)
+    )
 
 
 @functools.lru_cache(maxsize=16)
@@ -92,8 +115,9 @@ def _cached_file(path: str, mtime: float) -> Engine:
     return load_fll(path)  # keyed by modification time: an edited file is read again
 
 
-def default_engine(step_mm: float = 50.0, big_mm: float = 30.0, small_mm: float = 5.0,
-                   very_small_mm: float = 3.0) -> Engine:
+def default_engine(
+    step_mm: float = 50.0, big_mm: float = 30.0, small_mm: float = 5.0, very_small_mm: float = 3.0
+) -> Engine:
     """The shipped rule base with its step and Sugeno constants set (chapter defaults).
 
     The attraction labels scale with the step: ``contact`` peaks at 0, ``close`` at
@@ -101,24 +125,36 @@ def default_engine(step_mm: float = 50.0, big_mm: float = 30.0, small_mm: float 
     distance to the goal clipped to ``step_mm`` per axis.
     """
     p = DEFAULT_RULE_BASE
-    return _cached_default(str(p), p.stat().st_mtime, float(step_mm), float(big_mm), float(small_mm),
-                           float(very_small_mm))
+    return _cached_default(
+        str(p), p.stat().st_mtime, float(step_mm), float(big_mm), float(small_mm), float(very_small_mm)
+    )
 
 
 def _scale_engine(engine: Engine, step: float, big: float, small: float, very_small: float) -> None:
     h = step / 2.0
-    shapes = {"far_neg": Trapezoid("far_neg", -math.inf, -math.inf, -step, -h),
-              "close_neg": Triangle("close_neg", -step, -h, 0.0),
-              "contact": Triangle("contact", -h, 0.0, h),
-              "close_pos": Triangle("close_pos", 0.0, h, step),
-              "far_pos": Trapezoid("far_pos", h, step, math.inf, math.inf)}
+    shapes = {
+        "far_neg": Trapezoid("far_neg", -math.inf, -math.inf, -step, -h),
+        "close_neg": Triangle("close_neg", -step, -h, 0.0),
+        "contact": Triangle("contact", -h, 0.0, h),
+        "close_pos": Triangle("close_pos", 0.0, h, step),
+        "far_pos": Trapezoid("far_pos", h, step, math.inf, math.inf),
+    }
     for name in ("ex", "ey", "ez"):
         var = engine.inputs.get(name)
         if var is None:
             continue
         var.terms = [shapes.get(t.name, t) for t in var.terms]
-    values = {"step_neg": -step, "half_neg": -h, "half_pos": h, "step_pos": step, "big_pos": big, "big_neg": -big,
-              "small_neg": -small, "small_pos": small, "very_small_pos": very_small}
+    values = {
+        "step_neg": -step,
+        "half_neg": -h,
+        "half_pos": h,
+        "step_pos": step,
+        "big_pos": big,
+        "big_neg": -big,
+        "small_neg": -small,
+        "small_pos": small,
+        "very_small_pos": very_small,
+    }
     for name in ("dx", "dy", "dz"):
         var = engine.outputs.get(name)
         if var is None:
@@ -179,9 +215,13 @@ class AvoidanceConfig:
     rule_base: Optional[Union[str, Path, Engine]] = None
 
     def __post_init__(self):
-        check_fields(self, positive=("step_mm", "big_mm", "small_mm", "very_small_mm", "max_rotation_step_deg",
-                                     "influence_mm"), non_negative=("clearance_mm",),
-                     integers=("decimation", "max_steps", "stall_steps", "max_obstacles"), prefix="AvoidanceConfig.")
+        check_fields(
+            self,
+            positive=("step_mm", "big_mm", "small_mm", "very_small_mm", "max_rotation_step_deg", "influence_mm"),
+            non_negative=("clearance_mm",),
+            integers=("decimation", "max_steps", "stall_steps", "max_obstacles"),
+            prefix="AvoidanceConfig.",
+        )
         if self.max_rotation_step_deg > 180:
             raise ValueError(f"AvoidanceConfig.max_rotation_step_deg must be <= 180, got {self.max_rotation_step_deg}")
         if not isinstance(self.workspace, Workspace):
@@ -207,7 +247,8 @@ class AvoidanceConfig:
             raise FuzzyConfigError(
                 f"rule base '{engine.name}' does not fit the planner: missing inputs {missing_in}, "
                 f"missing outputs {missing_out}, unknown inputs {extra_in} (the planner provides "
-                f"{list(ENGINE_INPUTS)} and reads {list(ENGINE_OUTPUTS)})")
+                f"{list(ENGINE_INPUTS)} and reads {list(ENGINE_OUTPUTS)})"
+            )
         return engine
 
 
@@ -275,9 +316,15 @@ class AvoidancePlan:
 
     def to_dict(self) -> dict:
         """JSON-friendly summary (poses as lists)."""
-        return {"reached": self.reached, "reason": self.reason, "steps": self.steps,
-                "min_clearance_mm": self.min_clearance_mm, "path_length_mm": self.path_length_mm,
-                "commands": self.commands.tolist(), "waypoints": self.waypoints.tolist()}
+        return {
+            "reached": self.reached,
+            "reason": self.reason,
+            "steps": self.steps,
+            "min_clearance_mm": self.min_clearance_mm,
+            "path_length_mm": self.path_length_mm,
+            "commands": self.commands.tolist(),
+            "waypoints": self.waypoints.tolist(),
+        }
 
 
 def _as_pose(name: str, pose) -> np.ndarray:
@@ -292,8 +339,13 @@ def _as_pose(name: str, pose) -> np.ndarray:
     return arr
 
 
-def plan_avoidance(start_pose, goal_pose, obstacles: Sequence[Box], tool: Optional[Tool] = None,
-                   config: Optional[AvoidanceConfig] = None) -> AvoidancePlan:
+def plan_avoidance(
+    start_pose,
+    goal_pose,
+    obstacles: Sequence[Box],
+    tool: Optional[Tool] = None,
+    config: Optional[AvoidanceConfig] = None,
+) -> AvoidancePlan:
     """Plan the alternative path from ``start_pose`` to ``goal_pose`` around ``obstacles``.
 
     Parameters
@@ -482,7 +534,9 @@ def plan_avoidance(start_pose, goal_pose, obstacles: Sequence[Box], tool: Option
                 break
             last_why = why or last_why
         if accepted is None:
-            return finish(False, f"no certified step from waypoint {len(points) - 1}: {last_why or 'no motion proposed'}")
+            return finish(
+                False, f"no certified step from waypoint {len(points) - 1}: {last_why or 'no motion proposed'}"
+            )
         p, q = accepted
         # oscillation: the first of the last 40 waypoints (not the one just left) within 1 mm
         # and 1 deg of the new pose; |dx| >= 1 rules a point out before the distance is computed
@@ -518,8 +572,21 @@ def _build_plan(points, quats, reached, reason, model, cfg, tool, boxes, start, 
     # ..., down to every waypoint), W, P, R of every waypoint, per-step increments and rotation
     # vectors, and the exact minimum capsule-to-box distance over the waypoints
     poses, commands, idx, inc, rot, best = _core.plan_arrays(model, points, quats, cfg.decimation)
-    return AvoidancePlan(waypoints=poses, commands=commands, command_indices=idx,
-                         increments=inc, reached=reached, reason=reason, min_clearance_mm=best,
-                         tool=tool, obstacles=tuple(boxes), start_pose=start, goal_pose=goal,
-                         clearance_mm=cfg.clearance_mm, rotations=rot, shortened_steps=counts["shortened"],
-                         unturned_steps=counts["unturned"], fallback_steps=counts["fallback"])
+    return AvoidancePlan(
+        waypoints=poses,
+        commands=commands,
+        command_indices=idx,
+        increments=inc,
+        reached=reached,
+        reason=reason,
+        min_clearance_mm=best,
+        tool=tool,
+        obstacles=tuple(boxes),
+        start_pose=start,
+        goal_pose=goal,
+        clearance_mm=cfg.clearance_mm,
+        rotations=rot,
+        shortened_steps=counts["shortened"],
+        unturned_steps=counts["unturned"],
+        fallback_steps=counts["fallback"],
+    )

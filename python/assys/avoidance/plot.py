@@ -22,8 +22,7 @@ __all__ = ["plot_plan"]
 _FACES = [(0, 1, 2, 3), (4, 5, 6, 7), (0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7)]
 
 
-def plot_plan(plan: AvoidancePlan, path: Union[str, Path], title: Optional[str] = None,
-              dpi: int = 120) -> Path:
+def plot_plan(plan: AvoidancePlan, path: Union[str, Path], title: Optional[str] = None, dpi: int = 120) -> Path:
     """Write a PNG of ``plan`` to ``path`` and return the path.
 
     Raises
@@ -33,6 +32,7 @@ def plot_plan(plan: AvoidancePlan, path: Union[str, Path], title: Optional[str] 
     """
     try:
         import matplotlib
+
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
         from mpl_toolkits.mplot3d.art3d import Poly3DCollection
@@ -44,8 +44,14 @@ def plot_plan(plan: AvoidancePlan, path: Union[str, Path], title: Optional[str] 
     ax = fig.add_subplot(projection="3d")
     for box in plan.obstacles:
         c = box.corners()
-        ax.add_collection3d(Poly3DCollection([[c[i] for i in f] for f in _FACES], facecolor=(0.85, 0.55, 0.2, 0.35),
-                                             edgecolor=(0.5, 0.3, 0.1, 0.9), linewidth=0.8))
+        ax.add_collection3d(
+            Poly3DCollection(
+                [[c[i] for i in f] for f in _FACES],
+                facecolor=(0.85, 0.55, 0.2, 0.35),
+                edgecolor=(0.5, 0.3, 0.1, 0.9),
+                linewidth=0.8,
+            )
+        )
     start, goal = plan.start_pose[:3], plan.goal_pose[:3]
     ax.plot(*np.stack([start, goal]).T, "k--", linewidth=1.0, label="regular path")
     wp = plan.waypoints
@@ -70,8 +76,10 @@ def plot_plan(plan: AvoidancePlan, path: Union[str, Path], title: Optional[str] 
     ax.set_ylabel("y [mm]")
     ax.set_zlabel("z [mm]")
     status = "goal reached" if plan.reached else f"stopped: {plan.reason}"
-    ax.set_title(title or f"{status}; {plan.steps} steps, {len(cmd)} commands, "
-                          f"min clearance {plan.min_clearance_mm:.0f} mm", fontsize=9)
+    ax.set_title(
+        title or f"{status}; {plan.steps} steps, {len(cmd)} commands, min clearance {plan.min_clearance_mm:.0f} mm",
+        fontsize=9,
+    )
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
     fig.savefig(out, dpi=dpi)

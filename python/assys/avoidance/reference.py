@@ -38,8 +38,18 @@ _EDGES = [(0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4)
 
 def _grown_corners(box: Box, inflate: float) -> np.ndarray:
     hx, hy, hz = box.size_mm / 2.0 + inflate
-    local = np.array([[-hx, -hy, -hz], [hx, -hy, -hz], [hx, hy, -hz], [-hx, hy, -hz],
-                      [-hx, -hy, hz], [hx, -hy, hz], [hx, hy, hz], [-hx, hy, hz]])
+    local = np.array(
+        [
+            [-hx, -hy, -hz],
+            [hx, -hy, -hz],
+            [hx, hy, -hz],
+            [-hx, hy, -hz],
+            [-hx, -hy, hz],
+            [hx, -hy, hz],
+            [hx, hy, hz],
+            [-hx, hy, hz],
+        ]
+    )
     return local @ rot_z(box.yaw_deg).T + box.center_mm
 
 
@@ -66,8 +76,15 @@ def _length(points: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
 
 
-def shortest_path(start_mm, goal_mm, boxes: Sequence[Box], inflate_mm: float, floor_z_mm: float = -math.inf,
-                  spacing_mm: float = 80.0, refine_sweeps: int = 12) -> Tuple[float, np.ndarray]:
+def shortest_path(
+    start_mm,
+    goal_mm,
+    boxes: Sequence[Box],
+    inflate_mm: float,
+    floor_z_mm: float = -math.inf,
+    spacing_mm: float = 80.0,
+    refine_sweeps: int = 12,
+) -> Tuple[float, np.ndarray]:
     """Length (mm) and vertices (K, 3) of the shortest TCP path from start to goal.
 
     Parameters
@@ -171,8 +188,9 @@ def shortest_path(start_mm, goal_mm, boxes: Sequence[Box], inflate_mm: float, fl
     return _length(path), path
 
 
-def lower_bound_length(start_mm, goal_mm, boxes: Sequence[Box], inflate_mm: float,
-                       floor_z_mm: float = -math.inf, spacing_mm: float = 80.0) -> float:
+def lower_bound_length(
+    start_mm, goal_mm, boxes: Sequence[Box], inflate_mm: float, floor_z_mm: float = -math.inf, spacing_mm: float = 80.0
+) -> float:
     """A lower bound (mm) on the TCP path length of any plan that keeps ``inflate_mm`` from the boxes.
 
     The shortest path among the boxes grown by ``inflate_mm / sqrt(3)`` (see the module

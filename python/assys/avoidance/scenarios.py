@@ -73,8 +73,13 @@ def _exit_distance(box: Box, direction_world: float, grow: float) -> float:
     return min(hx / max(abs(math.cos(local)), 1e-9), hy / max(abs(math.sin(local)), 1e-9))
 
 
-def random_scene(seed: int, tool: Tool = Tool(), clearance_mm: float = 20.0,
-                 workspace: Workspace = Workspace(), max_tilt_deg: float = 15.0) -> Scene:
+def random_scene(
+    seed: int,
+    tool: Tool = Tool(),
+    clearance_mm: float = 20.0,
+    workspace: Workspace = Workspace(),
+    max_tilt_deg: float = 15.0,
+) -> Scene:
     """The scene for ``seed`` (deterministic); ``len(scene.boxes)`` is uniform over 1, 2, 3.
 
     Raises
@@ -118,8 +123,10 @@ def random_scene(seed: int, tool: Tool = Tool(), clearance_mm: float = 20.0,
         start = _pose_down([*start_xy, rng.uniform(z_lo, max(z_lo + 1, top_first - 10))], rng, max_tilt_deg)
         goal = _pose_down([*goal_xy, rng.uniform(z_lo, max(z_lo + 1, top_last - 10))], rng, max_tilt_deg)
         model = ClearanceModel(boxes, tool, clearance_mm, workspace)
-        if all(min(model.pose_slacks(tuple(float(v) for v in pose[:3]), quat_from_pose(pose))) >= 0.0
-               for pose in (start, goal)):
+        if all(
+            min(model.pose_slacks(tuple(float(v) for v in pose[:3]), quat_from_pose(pose))) >= 0.0
+            for pose in (start, goal)
+        ):
             return Scene(start, goal, tuple(boxes), tool, clearance_mm, seed)
     raise RuntimeError(f"no valid scene for seed {seed} in 500 draws")
 

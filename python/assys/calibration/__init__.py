@@ -8,11 +8,27 @@ reference points with their projections and tells whether a camera has been bump
 """
 
 from .board import BoardDetection, BoardNotFound, Checkerboard, detect_board, parse_board_size
-from .check import (CameraCheck, CheckResult, ReferenceBoard, ReferencePoint, References, check_calibration,
-                    find_xcorner, load_references)
+from .check import (
+    CameraCheck,
+    CheckResult,
+    ReferenceBoard,
+    ReferencePoint,
+    References,
+    check_calibration,
+    find_xcorner,
+    load_references,
+)
 from .extrinsics import ExtrinsicsResult, Placement, board_pose_from_touches, calibrate_extrinsics, load_placements
-from .intrinsics import (CalibrationError, IntrinsicsResult, RejectedView, ViewFit, board_coverage,
-                         calibrate_intrinsics, calibrate_intrinsics_from_files, detect_views)
+from .intrinsics import (
+    CalibrationError,
+    IntrinsicsResult,
+    RejectedView,
+    ViewFit,
+    board_coverage,
+    calibrate_intrinsics,
+    calibrate_intrinsics_from_files,
+    detect_views,
+)
 from .report import extrinsics_report, intrinsics_report, residual_picture
 
 __all__ = [

@@ -194,4 +194,3 @@ class Progress:
             return
         self.stream.write(("\r\x1b[K" if self._tty else "") + message + "\n")
         self.stream.flush()
-

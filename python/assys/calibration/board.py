@@ -108,7 +108,7 @@ class Checkerboard:
 
     def corner_grid(self) -> np.ndarray:
         """Integer grid coordinates ``(i, j)`` of every corner, shape (n_corners, 2), index order."""
-        j, i = np.mgrid[0:self.rows, 0:self.cols]
+        j, i = np.mgrid[0 : self.rows, 0 : self.cols]
         return np.stack([i.ravel(), j.ravel()], axis=1)
 
     def object_points(self) -> np.ndarray:
@@ -126,8 +126,10 @@ class Checkerboard:
     def index(self, i: int, j: int) -> int:
         """Index of corner ``(i, j)``; raises ValueError outside the grid."""
         if not (0 <= i < self.cols and 0 <= j < self.rows):
-            raise ValueError(f"corner ({i}, {j}) is outside a {self.cols}x{self.rows} board "
-                             f"(i in 0..{self.cols - 1}, j in 0..{self.rows - 1})")
+            raise ValueError(
+                f"corner ({i}, {j}) is outside a {self.cols}x{self.rows} board "
+                f"(i in 0..{self.cols - 1}, j in 0..{self.rows - 1})"
+            )
         return j * self.cols + i
 
     def __str__(self) -> str:
@@ -267,8 +269,10 @@ def detect_board(image, board: Checkerboard, subpix_window: int = 5, what: str =
     flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
     found, corners = cv2.findChessboardCorners(gray, board.pattern_size, flags=flags)
     if not found or corners is None or len(corners) != board.n_corners:
-        raise BoardNotFound(f"{what}: no complete {board.cols}x{board.rows} board found "
-                            f"(all {board.n_corners} inner corners must be visible, in focus and lit)")
+        raise BoardNotFound(
+            f"{what}: no complete {board.cols}x{board.rows} board found "
+            f"(all {board.n_corners} inner corners must be visible, in focus and lit)"
+        )
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.1)
     win = int(subpix_window)
     corners = cv2.cornerSubPix(gray, corners, (win, win), (-1, -1), criteria).reshape(-1, 2).astype(np.float64)

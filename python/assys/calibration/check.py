@@ -34,8 +34,17 @@ from ._io import load_toml, read_image
 from .board import BoardNotFound, Checkerboard, detect_board, parse_board_size, to_gray
 from .extrinsics import _pose_from_entry
 
-__all__ = ["CameraCheck", "CheckResult", "ReferenceBoard", "ReferencePoint", "References", "check_calibration",
-           "find_xcorner", "grab_url_frames", "load_references"]
+__all__ = [
+    "CameraCheck",
+    "CheckResult",
+    "ReferenceBoard",
+    "ReferencePoint",
+    "References",
+    "check_calibration",
+    "find_xcorner",
+    "grab_url_frames",
+    "load_references",
+]
 
 
 @dataclass(frozen=True)
@@ -114,7 +123,7 @@ def load_references(path) -> References:
         name = str(entry.get("name", f"board{k + 1}"))
         where = f"{path}: board '{name}'"
         if "size" not in entry or "square_mm" not in entry:
-            raise ValueError(f"{where}: needs size = \"<cols>x<rows>\" and square_mm")
+            raise ValueError(f'{where}: needs size = "<cols>x<rows>" and square_mm')
         try:
             board = Checkerboard(*parse_board_size(entry["size"]), entry["square_mm"])
         except ValueError as exc:
@@ -172,7 +181,7 @@ def find_xcorner(image, guess_uv, search_px: float = 25.0, min_contrast: float =
     dxy = cv2.Sobel(patch, cv2.CV_32F, 1, 1, ksize=5)
     saddle = dxy * dxy - dxx * dyy
     yy, xx = np.mgrid[y0:y1, x0:x1]
-    saddle[(xx - gu) ** 2 + (yy - gv) ** 2 > search_px ** 2] = -np.inf
+    saddle[(xx - gu) ** 2 + (yy - gv) ** 2 > search_px**2] = -np.inf
     saddle[:4, :], saddle[-4:, :], saddle[:, :4], saddle[:, -4:] = -np.inf, -np.inf, -np.inf, -np.inf
     iy, ix = np.unravel_index(int(np.argmax(saddle)), saddle.shape)
     if not np.isfinite(saddle[iy, ix]) or saddle[iy, ix] <= 0:
@@ -261,14 +270,18 @@ class CheckResult:
         parts = []
         for cam in self.cameras.values():
             if cam.status == "BUMPED":
-                parts.append(f"camera '{cam.name}' has moved: references are {cam.median_px:.1f} px (median) "
-                             f"from where the calibration puts them; recalibrate its extrinsics")
+                parts.append(
+                    f"camera '{cam.name}' has moved: references are {cam.median_px:.1f} px (median) "
+                    f"from where the calibration puts them; recalibrate its extrinsics"
+                )
             elif cam.status != "ok":
                 parts.append(f"camera '{cam.name}' could not be verified ({cam.status.lower()})")
         return "; ".join(parts)
 
 
-def _check_one(name: str, camera: Camera, image, refs: References, threshold_px: float, subpix_window: int) -> CameraCheck:
+def _check_one(
+    name: str, camera: Camera, image, refs: References, threshold_px: float, subpix_window: int
+) -> CameraCheck:
     offsets, notes, expected = {}, [], 0
     for point in refs.points:
         projected = camera.project(point.xyz_world.reshape(1, 3))[0]
@@ -277,7 +290,9 @@ def _check_one(name: str, camera: Camera, image, refs: References, threshold_px:
         expected += 1
         found = find_xcorner(image, projected, point.search_px)
         if found is None:
-            notes.append(f"{point.name}: no X-corner within {point.search_px:g} px of ({projected[0]:.1f}, {projected[1]:.1f})")
+            notes.append(
+                f"{point.name}: no X-corner within {point.search_px:g} px of ({projected[0]:.1f}, {projected[1]:.1f})"
+            )
         else:
             offsets[point.name] = tuple(found - projected)
     for ref in refs.boards:
@@ -308,8 +323,14 @@ def _check_one(name: str, camera: Camera, image, refs: References, threshold_px:
     return CameraCheck(name, status, expected, len(offsets), offsets, notes)
 
 
-def check_calibration(rig: CameraRig, images: Mapping[str, object], refs: References, *,
-                      threshold_px: float | None = None, subpix_window: int = 5) -> CheckResult:
+def check_calibration(
+    rig: CameraRig,
+    images: Mapping[str, object],
+    refs: References,
+    *,
+    threshold_px: float | None = None,
+    subpix_window: int = 5,
+) -> CheckResult:
     """Compare where each camera sees the references with where the calibration puts them.
 
     Parameters
@@ -350,14 +371,17 @@ def check_calibration(rig: CameraRig, images: Mapping[str, object], refs: Refere
             image = read_image(image)
         gray = to_gray(image, f"picture of {name}")
         if (gray.shape[1], gray.shape[0]) != tuple(camera.image_size):
-            raise ValueError(f"picture of {name} is {gray.shape[1]}x{gray.shape[0]} px, the calibration is for "
-                             f"{camera.image_size[0]}x{camera.image_size[1]} px")
+            raise ValueError(
+                f"picture of {name} is {gray.shape[1]}x{gray.shape[0]} px, the calibration is for "
+                f"{camera.image_size[0]}x{camera.image_size[1]} px"
+            )
         results[name] = _check_one(name, camera, gray, refs, threshold, subpix_window)
     return CheckResult(results, threshold)
 
 
-def grab_url_frames(urls: Mapping[str, str], username: str | None = None, password: str | None = None,
-                    timeout_s: float = 5.0) -> dict:
+def grab_url_frames(
+    urls: Mapping[str, str], username: str | None = None, password: str | None = None, timeout_s: float = 5.0
+) -> dict:
     """One fresh picture per camera URL (motion JPEG), ``{name: BGR ndarray}``.
 
     Raises
@@ -378,8 +402,10 @@ def grab_url_frames(urls: Mapping[str, str], username: str | None = None, passwo
             frame = client.wait_for_frame(-1, timeout_s)
             if frame is None:
                 health = client.health()
-                raise ValueError(f"camera '{name}' ({client.url}) sent no picture within {timeout_s:g} s"
-                                 + (f": {health.last_error}" if health.last_error else ""))
+                raise ValueError(
+                    f"camera '{name}' ({client.url}) sent no picture within {timeout_s:g} s"
+                    + (f": {health.last_error}" if health.last_error else "")
+                )
             frames[name] = frame.image
     finally:
         for client in clients.values():

@@ -58,8 +58,14 @@ def run_intrinsics(args) -> int:
 
     board = _board(args)
     output = Path(args.output)
-    result = calibrate_intrinsics_from_files(args.images, board, subpix_window=args.subpix_window,
-                                             progress=not args.quiet, min_views=args.min_views, fix_k3=args.fix_k3)
+    result = calibrate_intrinsics_from_files(
+        args.images,
+        board,
+        subpix_window=args.subpix_window,
+        progress=not args.quiet,
+        min_views=args.min_views,
+        fix_k3=args.fix_k3,
+    )
     for rejected in result.rejected:
         print(f"rejected {rejected.source}: {rejected.reason}", file=sys.stderr)
     camera = result.camera
@@ -91,8 +97,9 @@ def run_extrinsics(args) -> int:
             raise ValueError(f"camera name {name!r} must be an identifier (letters, digits, _)")
         intrinsics[name] = _load(Camera.load, path, "camera file")
     placements = load_placements(args.placements, board, max_touch_rms_mm=args.max_touch_rms_mm)
-    result = calibrate_extrinsics(intrinsics, board, placements, subpix_window=args.subpix_window,
-                                  progress=not args.quiet)
+    result = calibrate_extrinsics(
+        intrinsics, board, placements, subpix_window=args.subpix_window, progress=not args.quiet
+    )
     output = Path(args.output)
     with OutputSet() as outputs:
         outputs.write_with(output, result.rig.save)
@@ -126,21 +133,33 @@ def run_check(args) -> int:
 
 def register(subparsers) -> None:
     """Add ``calibrate`` with its ``intrinsics``, ``extrinsics`` and ``check`` subcommands."""
-    calibrate = subparsers.add_parser("calibrate", help="calibrate the cameras and check their calibration",
-                                      description="Camera calibration workflow (docs/calibration.md).")
+    calibrate = subparsers.add_parser(
+        "calibrate",
+        help="calibrate the cameras and check their calibration",
+        description="Camera calibration workflow (docs/calibration.md).",
+    )
     steps = calibrate.add_subparsers(dest="step", metavar="STEP")
     calibrate.set_defaults(func=lambda args: (calibrate.print_help(), 2)[1])
 
     def board_options(parser, required=True):
         parser.add_argument("--board", required=required, help="inner corners COLSxROWS, e.g. 9x6")
         parser.add_argument("--square-mm", type=float, required=required, help="square side, mm")
-        parser.add_argument("--subpix-window", type=int, default=5,
-                            help="half size of the sub-pixel corner window, px (default 5 = 11x11)")
+        parser.add_argument(
+            "--subpix-window",
+            type=int,
+            default=5,
+            help="half size of the sub-pixel corner window, px (default 5 = 11x11)",
+        )
         parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
     intr = steps.add_parser("intrinsics", help="lens calibration of one camera from checkerboard pictures")
-    intr.add_argument("--images", nargs="+", required=True, metavar="PATTERN",
-                      help="image files or quoted patterns, e.g. 'cam1/*.jpg'")
+    intr.add_argument(
+        "--images",
+        nargs="+",
+        required=True,
+        metavar="PATTERN",
+        help="image files or quoted patterns, e.g. 'cam1/*.jpg'",
+    )
     board_options(intr)
     intr.add_argument("-o", "--output", required=True, help="camera file to write (YAML); the report goes beside it")
     intr.add_argument("--name", help="camera name stored in the file")
@@ -149,12 +168,21 @@ def register(subparsers) -> None:
     intr.set_defaults(func=run_intrinsics)
 
     extr = steps.add_parser("extrinsics", help="camera poses in the robot base frame from boards at known poses")
-    extr.add_argument("--camera", action="append", required=True, metavar="NAME=FILE",
-                      help="intrinsics of one camera (repeat per camera)")
+    extr.add_argument(
+        "--camera",
+        action="append",
+        required=True,
+        metavar="NAME=FILE",
+        help="intrinsics of one camera (repeat per camera)",
+    )
     extr.add_argument("--placements", required=True, help="placement file (TOML): board poses and pictures")
     board_options(extr)
-    extr.add_argument("--max-touch-rms-mm", type=float, default=2.0,
-                      help="largest RMS misfit of touched corners accepted, mm (default 2)")
+    extr.add_argument(
+        "--max-touch-rms-mm",
+        type=float,
+        default=2.0,
+        help="largest RMS misfit of touched corners accepted, mm (default 2)",
+    )
     extr.add_argument("-o", "--output", required=True, help="rig file to write (YAML)")
     extr.set_defaults(func=run_extrinsics)
 

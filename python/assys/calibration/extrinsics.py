@@ -85,8 +85,10 @@ def board_pose_from_touches(board: Checkerboard, touches) -> tuple[np.ndarray, n
     board_centre, world_centre = board_pts.mean(axis=0), world_pts.mean(axis=0)
     spread = np.linalg.svd(board_pts - board_centre, compute_uv=False)
     if spread[1] < 0.5 * board.square_mm:
-        raise ValueError("the touched corners lie on one line: touch at least one corner off that line "
-                         "(e.g. (0, 0), (cols-1, 0) and (0, rows-1))")
+        raise ValueError(
+            "the touched corners lie on one line: touch at least one corner off that line "
+            "(e.g. (0, 0), (cols-1, 0) and (0, rows-1))"
+        )
     cross = (world_pts - world_centre).T @ (board_pts - board_centre)
     u, _s, vt = np.linalg.svd(cross)
     d = np.sign(np.linalg.det(u @ vt))
@@ -122,7 +124,9 @@ class Placement:
 def _pose_from_entry(entry: dict, board: Checkerboard, where: str, max_touch_rms_mm: float):
     has_pose, has_touches = "pose" in entry, "touched" in entry
     if has_pose == has_touches:
-        raise ValueError(f"{where}: give exactly one of 'pose' = [x, y, z, W, P, R] or 'touched' = [[i, j, x, y, z], ...]")
+        raise ValueError(
+            f"{where}: give exactly one of 'pose' = [x, y, z, W, P, R] or 'touched' = [[i, j, x, y, z], ...]"
+        )
     if has_pose:
         try:
             return matrix_from_pose(np.asarray(entry["pose"], dtype=np.float64)), None
@@ -132,13 +136,15 @@ def _pose_from_entry(entry: dict, board: Checkerboard, where: str, max_touch_rms
         world_from_board, residuals = board_pose_from_touches(board, entry["touched"])
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{where}: bad 'touched' ({exc})") from None
-    rms = float(np.sqrt(np.mean(residuals ** 2)))
+    rms = float(np.sqrt(np.mean(residuals**2)))
     if rms > max_touch_rms_mm:
         worst = int(np.argmax(residuals))
         i, j = (int(v) for v in entry["touched"][worst][:2])
-        raise ValueError(f"{where}: the touched corners do not fit a flat {board} (RMS {rms:.2f} mm > "
-                         f"{max_touch_rms_mm:.2f} mm; worst: corner ({i}, {j}), {residuals[worst]:.2f} mm off). "
-                         "Check the corner indices and the TCP, and touch again")
+        raise ValueError(
+            f"{where}: the touched corners do not fit a flat {board} (RMS {rms:.2f} mm > "
+            f"{max_touch_rms_mm:.2f} mm; worst: corner ({i}, {j}), {residuals[worst]:.2f} mm off). "
+            "Check the corner indices and the TCP, and touch again"
+        )
     return world_from_board, rms
 
 
@@ -169,7 +175,7 @@ def load_placements(path, board: Checkerboard, max_touch_rms_mm: float = 2.0) ->
         world_from_board, touch_rms = _pose_from_entry(entry, board, where, max_touch_rms_mm)
         images = entry.get("images")
         if not isinstance(images, dict) or not images:
-            raise ValueError(f"{where}: needs an [placement.images] table of camera = \"image file\"")
+            raise ValueError(f'{where}: needs an [placement.images] table of camera = "image file"')
         resolved = {}
         for cam_name, file_name in images.items():
             image_path = Path(str(file_name))
@@ -188,8 +194,9 @@ def _rvec(rotation: np.ndarray) -> np.ndarray:
     return cv2.Rodrigues(np.asarray(rotation, np.float64))[0]
 
 
-def solve_camera_pose(camera: Camera, board: Checkerboard,
-                      observations: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, float]:
+def solve_camera_pose(
+    camera: Camera, board: Checkerboard, observations: Sequence[tuple[np.ndarray, np.ndarray]]
+) -> tuple[np.ndarray, np.ndarray, float]:
     """``cam_from_world`` of one camera with known intrinsics from board observations.
 
     The first observation gives the starting pose (IPPE planar PnP, the better of its two
@@ -220,8 +227,9 @@ def solve_camera_pose(camera: Camera, board: Checkerboard,
     world_pts = np.vstack([board.corners_world(m) for m, _c in observations])
     pixels = np.vstack([np.asarray(c, np.float64) for _m, c in observations])
     first_pose, first_corners = observations[0]
-    count, rvecs, tvecs, _errors = cv2.solvePnPGeneric(board_pts, np.asarray(first_corners, np.float64), K, dist,
-                                                       flags=cv2.SOLVEPNP_IPPE)
+    count, rvecs, tvecs, _errors = cv2.solvePnPGeneric(
+        board_pts, np.asarray(first_corners, np.float64), K, dist, flags=cv2.SOLVEPNP_IPPE
+    )
     if count == 0:
         raise CalibrationError("PnP found no pose for the board; is the image the right camera's?")
     board_from_world = np.linalg.inv(first_pose)
@@ -282,18 +290,28 @@ class ExtrinsicsResult:
         for name in self.rig.names:
             fit = self.per_camera[name]
             c = self.rig[name].center_world
-            lines.append(f"{name}: {fit['views']} placement(s), RMS {fit['rms_px']:.3f} px, "
-                         f"centre ({c[0]:.1f}, {c[1]:.1f}, {c[2]:.1f}) mm")
+            lines.append(
+                f"{name}: {fit['views']} placement(s), RMS {fit['rms_px']:.3f} px, "
+                f"centre ({c[0]:.1f}, {c[1]:.1f}, {c[2]:.1f}) mm"
+            )
         if self.consistency:
             cons = self.consistency
-            lines.append(f"consistency: {cons['n_points']} corners triangulated, mean {cons['mean_mm']:.2f} mm, "
-                         f"RMS {cons['rms_mm']:.2f} mm, max {cons['max_mm']:.2f} mm from their known positions")
+            lines.append(
+                f"consistency: {cons['n_points']} corners triangulated, mean {cons['mean_mm']:.2f} mm, "
+                f"RMS {cons['rms_mm']:.2f} mm, max {cons['max_mm']:.2f} mm from their known positions"
+            )
         lines += [f"warning: {w}" for w in self.warnings]
         return "\n".join(lines)
 
 
-def calibrate_extrinsics(intrinsics: Mapping[str, Camera], board: Checkerboard, placements: Sequence[Placement], *,
-                         subpix_window: int = 5, progress: bool = False) -> ExtrinsicsResult:
+def calibrate_extrinsics(
+    intrinsics: Mapping[str, Camera],
+    board: Checkerboard,
+    placements: Sequence[Placement],
+    *,
+    subpix_window: int = 5,
+    progress: bool = False,
+) -> ExtrinsicsResult:
     """Solve every camera's ``cam_from_world`` from boards at known poses.
 
     Parameters
@@ -322,8 +340,10 @@ def calibrate_extrinsics(intrinsics: Mapping[str, Camera], board: Checkerboard, 
         Unreadable image files.
     """
     if not board.origin_is_unique:
-        raise CalibrationError(f"a {board.cols}x{board.rows} board looks the same turned by 180 degrees, so its "
-                               "origin corner is ambiguous; use a board with cols + rows odd (e.g. 9x6)")
+        raise CalibrationError(
+            f"a {board.cols}x{board.rows} board looks the same turned by 180 degrees, so its "
+            "origin corner is ambiguous; use a board with cols + rows odd (e.g. 9x6)"
+        )
     if not intrinsics:
         raise CalibrationError("no cameras given")
     placements = list(placements)
@@ -346,8 +366,10 @@ def calibrate_extrinsics(intrinsics: Mapping[str, Camera], board: Checkerboard, 
                 image = read_image(image)
             expected = intrinsics[cam_name].image_size
             if (image.shape[1], image.shape[0]) != tuple(expected):
-                raise CalibrationError(f"{what}: image is {image.shape[1]}x{image.shape[0]} px but camera "
-                                       f"'{cam_name}' was calibrated at {expected[0]}x{expected[1]} px")
+                raise CalibrationError(
+                    f"{what}: image is {image.shape[1]}x{image.shape[0]} px but camera "
+                    f"'{cam_name}' was calibrated at {expected[0]}x{expected[1]} px"
+                )
             try:
                 det = detect_board(image, board, subpix_window, what=what)
             except BoardNotFound as exc:
@@ -355,15 +377,19 @@ def calibrate_extrinsics(intrinsics: Mapping[str, Camera], board: Checkerboard, 
                 bar.step(f"{what}: board not found")
                 continue
             if not det.origin_unique:
-                raise CalibrationError(f"{what}: the board's origin corner cannot be told by its colours "
-                                       "(too little contrast between the black and white squares?)")
+                raise CalibrationError(
+                    f"{what}: the board's origin corner cannot be told by its colours "
+                    "(too little contrast between the black and white squares?)"
+                )
             detections[(placement.name, cam_name)] = det
             observations[cam_name].append((placement.world_from_board, det.corners))
             bar.step(f"{what}: board found")
     blind = [name for name, obs in observations.items() if not obs]
     if blind:
-        raise CalibrationError(f"camera(s) {blind} saw the board in no placement; "
-                               + ("; ".join(warnings) if warnings else "give each camera a view of the board"))
+        raise CalibrationError(
+            f"camera(s) {blind} saw the board in no placement; "
+            + ("; ".join(warnings) if warnings else "give each camera a view of the board")
+        )
     cameras, per_camera = {}, {}
     import cv2
 
@@ -371,18 +397,22 @@ def calibrate_extrinsics(intrinsics: Mapping[str, Camera], board: Checkerboard, 
         try:
             rotation, translation, rms = solve_camera_pose(cam, board, observations[name])
         except cv2.error as exc:
-            raise CalibrationError(f"camera '{name}': pose estimation failed in OpenCV "
-                                   f"({str(exc).strip().splitlines()[-1]})") from None
+            raise CalibrationError(
+                f"camera '{name}': pose estimation failed in OpenCV ({str(exc).strip().splitlines()[-1]})"
+            ) from None
         cameras[name] = Camera(cam.K, cam.dist, rotation, translation, cam.image_size, name)
         per_camera[name] = {"views": len(observations[name]), "rms_px": rms}
         if rms > 1.0:
-            warnings.append(f"camera '{name}' fits its board views with {rms:.2f} px RMS: check the board poses "
-                            "and that the intrinsics belong to this camera")
+            warnings.append(
+                f"camera '{name}' fits its board views with {rms:.2f} px RMS: check the board poses "
+                "and that the intrinsics belong to this camera"
+            )
     rig = CameraRig(cameras)
     consistency = _consistency(rig, board, placements, detections)
     touch = {p.name: p.touch_rms_mm for p in placements if p.touch_rms_mm is not None}
-    return ExtrinsicsResult(rig, per_camera, consistency, [p.name for p in placements], touch, board,
-                            detections, warnings)
+    return ExtrinsicsResult(
+        rig, per_camera, consistency, [p.name for p in placements], touch, board, detections, warnings
+    )
 
 
 def _consistency(rig: CameraRig, board: Checkerboard, placements, detections) -> dict | None:
@@ -399,5 +429,9 @@ def _consistency(rig: CameraRig, board: Checkerboard, placements, detections) ->
     if not errors:
         return None
     e = np.concatenate(errors)
-    return {"n_points": int(e.size), "mean_mm": float(e.mean()), "rms_mm": float(np.sqrt(np.mean(e ** 2))),
-            "max_mm": float(e.max())}
+    return {
+        "n_points": int(e.size),
+        "mean_mm": float(e.mean()),
+        "rms_mm": float(np.sqrt(np.mean(e**2))),
+        "max_mm": float(e.max()),
+    }

@@ -72,7 +72,7 @@ class ViewFit:
     @property
     def rms_px(self) -> float:
         """Root-mean-square reprojection error of this view, px."""
-        return float(np.sqrt(np.mean(np.sum(self.residuals ** 2, axis=1))))
+        return float(np.sqrt(np.mean(np.sum(self.residuals**2, axis=1))))
 
 
 @dataclass
@@ -120,8 +120,9 @@ class IntrinsicsResult:
         return "\n".join(lines)
 
 
-def detect_views(images: Iterable, board: Checkerboard, subpix_window: int = 5,
-                 progress: Progress | None = None) -> tuple[list[tuple[str, BoardDetection]], list[RejectedView]]:
+def detect_views(
+    images: Iterable, board: Checkerboard, subpix_window: int = 5, progress: Progress | None = None
+) -> tuple[list[tuple[str, BoardDetection]], list[RejectedView]]:
     """Detect the board in every view.
 
     Parameters
@@ -192,7 +193,8 @@ def _calibrate_once(board, detections, image_size, flags):
     criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-12)
     try:
         rms, K, dist, rvecs, tvecs, std_intr, _std_extr, _per_view = cv2.calibrateCameraExtended(
-            obj, img, tuple(int(v) for v in image_size), None, None, flags=flags, criteria=criteria)
+            obj, img, tuple(int(v) for v in image_size), None, None, flags=flags, criteria=criteria
+        )
     except cv2.error as exc:
         raise CalibrationError(f"OpenCV calibration failed: {str(exc).strip().splitlines()[-1]}") from None
     dist = np.asarray(dist, np.float64).reshape(-1)[:5]
@@ -208,10 +210,17 @@ def _calibrate_once(board, detections, image_size, flags):
     return float(rms), camera, fits, std_devs
 
 
-def calibrate_intrinsics(detections: Sequence[tuple[str, BoardDetection]], board: Checkerboard, *,
-                         rejected: Sequence[RejectedView] = (), min_views: int = 5, fix_k3: bool = False,
-                         outlier_factor: float = 3.0, outlier_min_px: float = 0.5,
-                         subpix_window: int = 5) -> IntrinsicsResult:
+def calibrate_intrinsics(
+    detections: Sequence[tuple[str, BoardDetection]],
+    board: Checkerboard,
+    *,
+    rejected: Sequence[RejectedView] = (),
+    min_views: int = 5,
+    fix_k3: bool = False,
+    outlier_factor: float = 3.0,
+    outlier_min_px: float = 0.5,
+    subpix_window: int = 5,
+) -> IntrinsicsResult:
     """Calibrate K and distortion from board detections.
 
     Views whose RMS error exceeds both ``outlier_factor`` times the median view RMS and
@@ -249,13 +258,16 @@ def calibrate_intrinsics(detections: Sequence[tuple[str, BoardDetection]], board
         sizes.setdefault(det.image_size, []).append(source)
     if len(sizes) > 1:
         described = "; ".join(f"{w}x{h}: {len(srcs)} views (e.g. {srcs[0]})" for (w, h), srcs in sizes.items())
-        raise CalibrationError(f"the views have different image sizes ({described}); "
-                               "calibrate one camera at one resolution")
+        raise CalibrationError(
+            f"the views have different image sizes ({described}); calibrate one camera at one resolution"
+        )
 
     def too_few() -> CalibrationError:
         reasons = "".join(f"\n  {r.source}: {r.reason}" for r in rejected)
-        return CalibrationError(f"too few usable views: {len(detections)} of {len(detections) + len(rejected)}, "
-                                f"need at least {min_views}" + (f"; rejected:{reasons}" if reasons else ""))
+        return CalibrationError(
+            f"too few usable views: {len(detections)} of {len(detections) + len(rejected)}, "
+            f"need at least {min_views}" + (f"; rejected:{reasons}" if reasons else "")
+        )
 
     if len(detections) < min_views:
         raise too_few()
@@ -268,21 +280,29 @@ def calibrate_intrinsics(detections: Sequence[tuple[str, BoardDetection]], board
         worst = int(np.argmax(view_rms))
         if view_rms[worst] <= limit:
             break
-        rejected.append(RejectedView(fits[worst].source, f"reprojection error {view_rms[worst]:.2f} px is an outlier "
-                                                         f"(limit {limit:.2f} px): corners misdetected or the board bent"))
+        rejected.append(
+            RejectedView(
+                fits[worst].source,
+                f"reprojection error {view_rms[worst]:.2f} px is an outlier "
+                f"(limit {limit:.2f} px): corners misdetected or the board bent",
+            )
+        )
         del detections[worst]
         if len(detections) < min_views:
             raise too_few()
     coverage = board_coverage([f.corners for f in fits], image_size)
     warnings = []
     if coverage < 0.5:
-        warnings.append(f"the boards cover only {100 * coverage:.0f} % of the image: add views with the board near "
-                        "the image corners and edges, or the distortion is poorly determined there")
+        warnings.append(
+            f"the boards cover only {100 * coverage:.0f} % of the image: add views with the board near "
+            "the image corners and edges, or the distortion is poorly determined there"
+        )
     return IntrinsicsResult(camera, rms, fits, rejected, std_devs, coverage, board, subpix_window, warnings)
 
 
-def calibrate_intrinsics_from_files(patterns: Sequence[str | Path], board: Checkerboard, *, subpix_window: int = 5,
-                                    progress: bool = False, **options) -> IntrinsicsResult:
+def calibrate_intrinsics_from_files(
+    patterns: Sequence[str | Path], board: Checkerboard, *, subpix_window: int = 5, progress: bool = False, **options
+) -> IntrinsicsResult:
     """Calibrate one camera from image files.
 
     Parameters

@@ -30,8 +30,10 @@ def intrinsics_json(result) -> str:
         "dist_k1_k2_p1_p2_k3": cam.dist.tolist(),
         "std_devs": result.std_devs,
         "coverage": result.coverage,
-        "views": [{"source": v.source, "rms_px": v.rms_px,
-                   "max_px": float(np.max(np.linalg.norm(v.residuals, axis=1)))} for v in result.views],
+        "views": [
+            {"source": v.source, "rms_px": v.rms_px, "max_px": float(np.max(np.linalg.norm(v.residuals, axis=1)))}
+            for v in result.views
+        ],
         "rejected": [{"source": r.source, "reason": r.reason} for r in result.rejected],
         "warnings": list(result.warnings),
     }
@@ -120,8 +122,16 @@ def residual_picture(result, magnify: float | None = None, scatter_px: int = 360
             end = (int(round(u + magnify * du)), int(round(v + magnify * dv)))
             cv2.line(canvas, start, end, colour, 1, cv2.LINE_AA)
             cv2.circle(canvas, start, 1, (0, 0, 0), -1)
-    cv2.putText(canvas, f"residuals x{magnify:.0f}  RMS {result.rms_px:.3f} px", (8, 18),
-                cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(
+        canvas,
+        f"residuals x{magnify:.0f}  RMS {result.rms_px:.3f} px",
+        (8, 18),
+        cv2.FONT_HERSHEY_SIMPLEX,
+        0.5,
+        (0, 0, 0),
+        1,
+        cv2.LINE_AA,
+    )
     # Scatter panel: the same residuals around one origin, scale chosen so 1 px or the largest fits.
     ox, oy = width + 20 + scatter_px // 2, 20 + scatter_px // 2
     reach = max(1.0, largest)
@@ -129,8 +139,16 @@ def residual_picture(result, magnify: float | None = None, scatter_px: int = 360
     for radius in (0.25, 0.5, 1.0):
         if radius <= reach:
             cv2.circle(canvas, (ox, oy), int(round(radius * px_per_res)), (160, 160, 160), 1, cv2.LINE_AA)
-            cv2.putText(canvas, f"{radius:g} px", (ox + int(radius * px_per_res * 0.71) + 2, oy - int(radius * px_per_res * 0.71)),
-                        cv2.FONT_HERSHEY_SIMPLEX, 0.35, (120, 120, 120), 1, cv2.LINE_AA)
+            cv2.putText(
+                canvas,
+                f"{radius:g} px",
+                (ox + int(radius * px_per_res * 0.71) + 2, oy - int(radius * px_per_res * 0.71)),
+                cv2.FONT_HERSHEY_SIMPLEX,
+                0.35,
+                (120, 120, 120),
+                1,
+                cv2.LINE_AA,
+            )
     cv2.line(canvas, (ox - scatter_px // 2, oy), (ox + scatter_px // 2, oy), (200, 200, 200), 1)
     cv2.line(canvas, (ox, oy - scatter_px // 2), (ox, oy + scatter_px // 2), (200, 200, 200), 1)
     for k, view in enumerate(result.views):
@@ -142,25 +160,37 @@ def residual_picture(result, magnify: float | None = None, scatter_px: int = 360
 
 def extrinsics_report(result) -> str:
     """A Markdown report of an extrinsic calibration (per-camera fit, trinocular consistency)."""
-    lines = ["# Extrinsic calibration report", "", f"- board: {result.board}",
-             f"- placements: {len(result.placement_names)} ({', '.join(result.placement_names)})", "",
-             "## Cameras (world = robot base frame, mm, deg)", "",
-             "| camera | views | RMS (px) | centre x | y | z | W | P | R |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    lines = [
+        "# Extrinsic calibration report",
+        "",
+        f"- board: {result.board}",
+        f"- placements: {len(result.placement_names)} ({', '.join(result.placement_names)})",
+        "",
+        "## Cameras (world = robot base frame, mm, deg)",
+        "",
+        "| camera | views | RMS (px) | centre x | y | z | W | P | R |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
     for name in result.rig.names:
         cam = result.rig[name]
         c = cam.center_world
         wpr = wpr_from_rotation(cam.R.T)  # orientation of world_from_cam
         fit = result.per_camera[name]
-        lines.append(f"| {name} | {fit['views']} | {fit['rms_px']:.3f} | {c[0]:.1f} | {c[1]:.1f} | {c[2]:.1f} | "
-                     f"{wpr[0]:.2f} | {wpr[1]:.2f} | {wpr[2]:.2f} |")
+        lines.append(
+            f"| {name} | {fit['views']} | {fit['rms_px']:.3f} | {c[0]:.1f} | {c[1]:.1f} | {c[2]:.1f} | "
+            f"{wpr[0]:.2f} | {wpr[1]:.2f} | {wpr[2]:.2f} |"
+        )
     cons = result.consistency
     lines += ["", "## Consistency: board corners triangulated from all cameras vs their known positions", ""]
     if cons is None:
         lines.append("- not available: no placement was seen by two or more cameras")
     else:
-        lines += [f"- corners: {cons['n_points']}", f"- mean error: {cons['mean_mm']:.2f} mm",
-                  f"- RMS error: {cons['rms_mm']:.2f} mm", f"- max error: {cons['max_mm']:.2f} mm"]
+        lines += [
+            f"- corners: {cons['n_points']}",
+            f"- mean error: {cons['mean_mm']:.2f} mm",
+            f"- RMS error: {cons['rms_mm']:.2f} mm",
+            f"- max error: {cons['max_mm']:.2f} mm",
+        ]
     if result.touch_residuals_mm:
         lines += ["", "## Board pose from touched corners (RMS residual)", ""]
         lines += [f"- {name}: {rms:.2f} mm" for name, rms in result.touch_residuals_mm.items()]
@@ -171,15 +201,21 @@ def extrinsics_report(result) -> str:
 
 def check_report(result) -> str:
     """Plain-text table of a calibration check, one line per camera."""
-    lines = [f"calibration check (threshold {result.threshold_px:.2f} px)",
-             f"{'camera':<10} {'status':<13} {'found':>7} {'median px':>10} {'max px':>8} {'mean shift (dx, dy) px':>24}"]
+    lines = [
+        f"calibration check (threshold {result.threshold_px:.2f} px)",
+        f"{'camera':<10} {'status':<13} {'found':>7} {'median px':>10} {'max px':>8} {'mean shift (dx, dy) px':>24}",
+    ]
     for cam in result.cameras.values():
         if cam.found:
             shift = f"({cam.mean_shift_px[0]:+.2f}, {cam.mean_shift_px[1]:+.2f})"
-            lines.append(f"{cam.name:<10} {cam.status:<13} {cam.found:>3}/{cam.expected:<3} {cam.median_px:>10.2f} "
-                         f"{cam.max_px:>8.2f} {shift:>24}")
+            lines.append(
+                f"{cam.name:<10} {cam.status:<13} {cam.found:>3}/{cam.expected:<3} {cam.median_px:>10.2f} "
+                f"{cam.max_px:>8.2f} {shift:>24}"
+            )
         else:
-            lines.append(f"{cam.name:<10} {cam.status:<13} {cam.found:>3}/{cam.expected:<3} {'-':>10} {'-':>8} {'-':>24}")
+            lines.append(
+                f"{cam.name:<10} {cam.status:<13} {cam.found:>3}/{cam.expected:<3} {'-':>10} {'-':>8} {'-':>24}"
+            )
         for note in cam.notes:
             lines.append(f"    {note}")
     lines.append("verdict: " + result.verdict)

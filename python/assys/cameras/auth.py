@@ -64,9 +64,19 @@ def _hex(algorithm: str, text: str) -> str:
         raise AuthError(f"digest algorithm {algorithm!r} is not supported (MD5, SHA-256)") from None
 
 
-def digest_response(*, username: str, password: str, realm: str, method: str, uri: str,
-                    nonce: str, nc: str = "00000001", cnonce: str = "", qop: str = "auth",
-                    algorithm: str = "MD5") -> str:
+def digest_response(
+    *,
+    username: str,
+    password: str,
+    realm: str,
+    method: str,
+    uri: str,
+    nonce: str,
+    nc: str = "00000001",
+    cnonce: str = "",
+    qop: str = "auth",
+    algorithm: str = "MD5",
+) -> str:
     """The ``response`` value of a digest Authorization header (RFC 7616 section 3.4.1).
 
     With ``qop=''`` it is the RFC 2069 form ``H(HA1:nonce:HA2)``.
@@ -78,8 +88,9 @@ def digest_response(*, username: str, password: str, realm: str, method: str, ur
     return _hex(algorithm, f"{ha1}:{nonce}:{ha2}")
 
 
-def authorization_for(challenges: List[Tuple[str, Dict[str, str]]], *, username: str,
-                      password: str, method: str, uri: str) -> str:
+def authorization_for(
+    challenges: List[Tuple[str, Dict[str, str]]], *, username: str, password: str, method: str, uri: str
+) -> str:
     """Authorization header value answering a server's challenges; digest preferred.
 
     Parameters
@@ -105,12 +116,25 @@ def authorization_for(challenges: List[Tuple[str, Dict[str, str]]], *, username:
             qop = "auth" if qops else ""
             cnonce = os.urandom(8).hex()
             response = digest_response(
-                username=username, password=password, realm=params.get("realm", ""),
-                method=method, uri=uri, nonce=params.get("nonce", ""), nc="00000001",
-                cnonce=cnonce, qop=qop, algorithm=algorithm)
-            fields = [f'username="{username}"', f'realm="{params.get("realm", "")}"',
-                      f'nonce="{params.get("nonce", "")}"', f'uri="{uri}"',
-                      f"algorithm={algorithm}", f'response="{response}"']
+                username=username,
+                password=password,
+                realm=params.get("realm", ""),
+                method=method,
+                uri=uri,
+                nonce=params.get("nonce", ""),
+                nc="00000001",
+                cnonce=cnonce,
+                qop=qop,
+                algorithm=algorithm,
+            )
+            fields = [
+                f'username="{username}"',
+                f'realm="{params.get("realm", "")}"',
+                f'nonce="{params.get("nonce", "")}"',
+                f'uri="{uri}"',
+                f"algorithm={algorithm}",
+                f'response="{response}"',
+            ]
             if qop:
                 fields += [f"qop={qop}", "nc=00000001", f'cnonce="{cnonce}"']
             if "opaque" in params:
@@ -148,8 +172,9 @@ class HttpAuthenticator:
         Digest nonces older than this are answered with ``stale=true``, s.
     """
 
-    def __init__(self, scheme: str, username: str, password: str, realm: str = "AXIS_ASSYS",
-                 nonce_lifetime_s: float = 300.0):
+    def __init__(
+        self, scheme: str, username: str, password: str, realm: str = "AXIS_ASSYS", nonce_lifetime_s: float = 300.0
+    ):
         scheme = scheme.lower()
         if scheme not in ("basic", "digest"):
             raise ValueError(f"auth scheme must be 'basic' or 'digest', got {scheme!r}")
@@ -187,8 +212,7 @@ class HttpAuthenticator:
         value = f'Digest realm="{self.realm}", nonce="{self._nonce()}", algorithm=MD5, qop="auth"'
         return value + (", stale=true" if stale else "")
 
-    def check(self, method: str, authorization: Optional[str],
-              uri: Optional[str] = None) -> Tuple[bool, bool]:
+    def check(self, method: str, authorization: Optional[str], uri: Optional[str] = None) -> Tuple[bool, bool]:
         """Verify an Authorization header.
 
         Parameters
@@ -215,8 +239,7 @@ class HttpAuthenticator:
             return False, False
         if scheme == "basic":
             try:
-                user, _, password = base64.b64decode(rest.strip(), validate=True).decode(
-                    "utf-8").partition(":")
+                user, _, password = base64.b64decode(rest.strip(), validate=True).decode("utf-8").partition(":")
             except (ValueError, UnicodeDecodeError):
                 return False, False
             user_ok = _same(user, self.username)  # both compared: no timing hint on which failed
@@ -233,10 +256,17 @@ class HttpAuthenticator:
             return False, False
         try:
             expected = digest_response(
-                username=self.username, password=self.password, realm=self.realm, method=method,
-                uri=params["uri"], nonce=params["nonce"], nc=params.get("nc", ""),
-                cnonce=params.get("cnonce", ""), qop=params.get("qop", ""),
-                algorithm=params.get("algorithm", "MD5"))
+                username=self.username,
+                password=self.password,
+                realm=self.realm,
+                method=method,
+                uri=params["uri"],
+                nonce=params["nonce"],
+                nc=params.get("nc", ""),
+                cnonce=params.get("cnonce", ""),
+                qop=params.get("qop", ""),
+                algorithm=params.get("algorithm", "MD5"),
+            )
         except AuthError:
             return False, False
         if not _same(expected, params["response"].lower()):

@@ -21,14 +21,17 @@ def _record(args) -> int:
 
     if args.duration <= 0:
         raise ValueError(f"--duration must be > 0 s, got {args.duration}")
-    rig = SyncedRig.from_urls(args.urls, args.username, args.password,
-                              sync_tolerance_s=args.tolerance, max_age_s=args.max_age).start()
+    rig = SyncedRig.from_urls(
+        args.urls, args.username, args.password, sync_tolerance_s=args.tolerance, max_age_s=args.max_age
+    ).start()
     try:
         summary = RigRecorder(rig, args.out).record(duration_s=args.duration)
     finally:
         rig.stop()
-    print(f"recorded {summary.sets} synchronised sets in {summary.duration_s:.1f} s to "
-          f"{summary.folder} ({summary.refusals} refusals)")
+    print(
+        f"recorded {summary.sets} synchronised sets in {summary.duration_s:.1f} s to "
+        f"{summary.folder} ({summary.refusals} refusals)"
+    )
     if summary.last_refusal:
         print(f"last refusal: {summary.last_refusal}")
     return 0 if summary.sets else 1
@@ -37,8 +40,9 @@ def _record(args) -> int:
 def _check(args) -> int:
     from .synced_rig import SyncedRig
 
-    rig = SyncedRig.from_urls(args.urls, args.username, args.password,
-                              sync_tolerance_s=args.tolerance, max_age_s=args.max_age).start()
+    rig = SyncedRig.from_urls(
+        args.urls, args.username, args.password, sync_tolerance_s=args.tolerance, max_age_s=args.max_age
+    ).start()
     sets = refusals = 0
     last = None
     reasons: List[str] = []
@@ -67,13 +71,17 @@ def _add_credentials(parser: argparse.ArgumentParser) -> None:
 
 
 def _add_rig_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("urls", nargs="+", metavar="URL",
-                        help="stream URLs, e.g. http://cam1/axis-cgi/mjpg/video.cgi?resolution=640x480&fps=20")
+    parser.add_argument(
+        "urls",
+        nargs="+",
+        metavar="URL",
+        help="stream URLs, e.g. http://cam1/axis-cgi/mjpg/video.cgi?resolution=640x480&fps=20",
+    )
     _add_credentials(parser)
-    parser.add_argument("--tolerance", type=float, default=0.025,
-                        help="sync tolerance between the pictures of a set, s (default 0.025)")
-    parser.add_argument("--max-age", type=float, default=0.2,
-                        help="oldest accepted picture, s (default 0.2)")
+    parser.add_argument(
+        "--tolerance", type=float, default=0.025, help="sync tolerance between the pictures of a set, s (default 0.025)"
+    )
+    parser.add_argument("--max-age", type=float, default=0.2, help="oldest accepted picture, s (default 0.2)")
 
 
 def register(subparsers) -> None:

@@ -75,10 +75,12 @@ class Frame:
 
     def __post_init__(self):
         image = self.image
-        if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim != 3 \
-                or image.shape[2] != 3:
-            got = (f"{image.dtype} {'x'.join(map(str, image.shape))}"
-                   if isinstance(image, np.ndarray) else type(image).__name__)
+        if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
+            got = (
+                f"{image.dtype} {'x'.join(map(str, image.shape))}"
+                if isinstance(image, np.ndarray)
+                else type(image).__name__
+            )
             raise ValueError(f"Frame.image must be a uint8 HxWx3 BGR array, got {got}")
         if self.content_since is None:
             object.__setattr__(self, "content_since", float(self.timestamp))

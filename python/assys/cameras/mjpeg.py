@@ -124,29 +124,37 @@ class CameraHealth:
         picture yet or a newest picture older than ``max_age_s`` (s).
         """
         if self.state != "streaming":
-            return (f"camera {self.name} is not streaming (state {self.state}"
-                    + (f", last error: {self.last_error}" if self.last_error else "") + ")")
+            return (
+                f"camera {self.name} is not streaming (state {self.state}"
+                + (f", last error: {self.last_error}" if self.last_error else "")
+                + ")"
+            )
         if self.frozen_for_s and self.frozen_for_s > 0:
-            return (f"camera {self.name} repeats one picture (frozen camera) for "
-                    f"{self.frozen_for_s * 1e3:.0f} ms, {self.repeated_frames} repeats")
+            return (
+                f"camera {self.name} repeats one picture (frozen camera) for "
+                f"{self.frozen_for_s * 1e3:.0f} ms, {self.repeated_frames} repeats"
+            )
         if max_age_s is not None:
             if self.last_frame_age_s is None:
                 return f"camera {self.name} has no picture yet"
             if self.last_frame_age_s > max_age_s:
-                return (f"camera {self.name}: newest picture {self.last_frame_age_s * 1e3:.0f} ms old "
-                        f"> {max_age_s * 1e3:.0f} ms")
+                return (
+                    f"camera {self.name}: newest picture {self.last_frame_age_s * 1e3:.0f} ms old "
+                    f"> {max_age_s * 1e3:.0f} ms"
+                )
         return ""
 
     def summary(self) -> str:
         """One line for logs and refusal messages."""
         age = "never" if self.last_frame_age_s is None else f"{self.last_frame_age_s * 1e3:.0f} ms"
-        text = (f"{self.name}: {self.state}, {self.fps:.1f} fps, last frame {age} ago, "
-                f"{self.decode_errors} decode errors, {self.reconnects} reconnects")
+        text = (
+            f"{self.name}: {self.state}, {self.fps:.1f} fps, last frame {age} ago, "
+            f"{self.decode_errors} decode errors, {self.reconnects} reconnects"
+        )
         if self.frozen_for_s > 0:
             text += f", picture frozen for {self.frozen_for_s:.2f} s"
         if self.late_frames or self.backlog_skipped:
-            text += (f", {self.late_frames} pictures behind real time, "
-                     f"{self.backlog_skipped} queued pictures skipped")
+            text += f", {self.late_frames} pictures behind real time, {self.backlog_skipped} queued pictures skipped"
         if self.last_error:
             text += f", last error: {self.last_error}"
         return text
@@ -181,8 +189,16 @@ def _split_url(url: str) -> Tuple[str, int, str]:
     return parts.hostname, parts.port or 80, target
 
 
-def _open(host: str, port: int, target: str, timeout_s: float, username: Optional[str],
-          password: Optional[str], cached_authorization: Optional[str], on_socket=None):
+def _open(
+    host: str,
+    port: int,
+    target: str,
+    timeout_s: float,
+    username: Optional[str],
+    password: Optional[str],
+    cached_authorization: Optional[str],
+    on_socket=None,
+):
     """GET ``target``; answer one 401 challenge. Returns (connection, response, authorization).
 
     ``on_socket(sock)`` is called with each connection's socket as soon as it exists, so another
@@ -212,8 +228,9 @@ def _open(host: str, port: int, target: str, timeout_s: float, username: Optiona
             raise AuthError("camera demands authentication (HTTP 401) but no username was given")
         if attempt == 1 and not any(p.get("stale", "").lower() == "true" for _, p in challenges):
             raise AuthError(f"camera refused the credentials of user {username!r} (HTTP 401)")
-        authorization = authorization_for(challenges, username=username, password=password or "",
-                                          method="GET", uri=target)
+        authorization = authorization_for(
+            challenges, username=username, password=password or "", method="GET", uri=target
+        )
     raise AuthError(f"camera refused the credentials of user {username!r} (HTTP 401)")
 
 
@@ -278,21 +295,32 @@ class MjpegCamera:
     #: Reads of already-waiting bytes before decoding; bounds one catch-up round.
     MAX_CATCH_UP_READS = 256
 
-    def __init__(self, url: str, username: Optional[str] = None, password: Optional[str] = None,
-                 *, name: Optional[str] = None, timeout_s: float = 2.0,
-                 backoff_initial_s: float = 0.1, backoff_max_s: float = 5.0, history: int = 8,
-                 fps_window_s: float = 2.0, keep_jpeg: bool = True,
-                 late_margin_s: Optional[float] = None, baseline_frames: int = 40,
-                 skip_queued: bool = True):
+    def __init__(
+        self,
+        url: str,
+        username: Optional[str] = None,
+        password: Optional[str] = None,
+        *,
+        name: Optional[str] = None,
+        timeout_s: float = 2.0,
+        backoff_initial_s: float = 0.1,
+        backoff_max_s: float = 5.0,
+        history: int = 8,
+        fps_window_s: float = 2.0,
+        keep_jpeg: bool = True,
+        late_margin_s: Optional[float] = None,
+        baseline_frames: int = 40,
+        skip_queued: bool = True,
+    ):
         self._host, self._port, self._target = _split_url(url)
         if timeout_s <= 0 or backoff_initial_s <= 0 or backoff_max_s < backoff_initial_s:
-            raise ValueError("timeout_s and backoff_initial_s must be > 0 and "
-                             "backoff_max_s >= backoff_initial_s")
+            raise ValueError("timeout_s and backoff_initial_s must be > 0 and backoff_max_s >= backoff_initial_s")
         if history < 1:
             raise ValueError(f"history must be >= 1, got {history}")
         if (late_margin_s is not None and not late_margin_s > 0) or baseline_frames < 1:
-            raise ValueError(f"late_margin_s must be > 0 and baseline_frames >= 1, got "
-                             f"{late_margin_s} and {baseline_frames}")
+            raise ValueError(
+                f"late_margin_s must be > 0 and baseline_frames >= 1, got {late_margin_s} and {baseline_frames}"
+            )
         self.url = url
         self.username = username
         self.password = password
@@ -403,19 +431,28 @@ class MjpegCamera:
             if newest is not None and newest.repeated:
                 frozen = newest.timestamp - newest.content_since
             return CameraHealth(
-                name=self.name, url=self.url, state=self._state,
-                fps=self._fps(now), frames=self._seq,
+                name=self.name,
+                url=self.url,
+                state=self._state,
+                fps=self._fps(now),
+                frames=self._seq,
                 last_frame_age_s=None if newest is None else now - newest.timestamp,
                 content_age_s=None if newest is None else now - newest.content_since,
-                frozen_for_s=frozen, repeated_frames=self._repeated,
-                decode_errors=self._decode_errors, reconnects=max(0, self._attempts - 1),
+                frozen_for_s=frozen,
+                repeated_frames=self._repeated,
+                decode_errors=self._decode_errors,
+                reconnects=max(0, self._attempts - 1),
                 last_data_age_s=None if self._last_data is None else now - self._last_data,
-                last_error=self._last_error, bytes_received=self._bytes,
+                last_error=self._last_error,
+                bytes_received=self._bytes,
                 skipped_bytes=self._skipped,
                 server_clock_offset_s=median(self._offsets) if self._offsets else None,
-                late_frames=self._late, backlog_skipped=self._backlog_skipped,
-                connect_attempts=self._attempts, connections=self._connections,
-                backoff_s=self._backoff_s)
+                late_frames=self._late,
+                backlog_skipped=self._backlog_skipped,
+                connect_attempts=self._attempts,
+                connections=self._connections,
+                backoff_s=self._backoff_s,
+            )
 
     # -- internals -------------------------------------------------------------------------
     def _fps(self, now: float) -> float:
@@ -486,8 +523,15 @@ class MjpegCamera:
                 self._abort_connection()
 
         conn, response, self._authorization = _open(
-            self._host, self._port, self._target, self.timeout_s, self.username, self.password,
-            self._authorization, on_socket=remember)
+            self._host,
+            self._port,
+            self._target,
+            self.timeout_s,
+            self.username,
+            self.password,
+            self._authorization,
+            on_socket=remember,
+        )
         self._conn = conn
         self._response = response
         with self._cond:
@@ -498,8 +542,10 @@ class MjpegCamera:
             raise CameraError(f"HTTP {response.status} {response.reason} for {self._target}")
         content_type = response.getheader("Content-Type", "")
         if not content_type.lower().startswith("multipart/"):
-            raise CameraError(f"expected a multipart/x-mixed-replace stream, got Content-Type "
-                              f"{content_type!r}; is this the mjpg/video.cgi URL?")
+            raise CameraError(
+                f"expected a multipart/x-mixed-replace stream, got Content-Type "
+                f"{content_type!r}; is this the mjpg/video.cgi URL?"
+            )
         parser = MultipartStreamParser(boundary_from_content_type(content_type))
         with self._cond:
             self._state = "streaming"
@@ -587,13 +633,21 @@ class MjpegCamera:
                 captured = previous.captured_at
             else:
                 captured = arrived if lag is None else arrived - lag
-            frame = Frame(image=image, timestamp=arrived, seq=self._seq,
-                          server_timestamp=server_ts,
-                          server_seq=_parse_int(headers.get("x-frame-number")),
-                          content_since=previous.content_since if repeated else arrived,
-                          decoded_at=decoded, jpeg=body if self.keep_jpeg else None,
-                          camera=self.name, captured_at=captured, lag_s=lag,
-                          late=bool(late_reason), late_reason=late_reason)
+            frame = Frame(
+                image=image,
+                timestamp=arrived,
+                seq=self._seq,
+                server_timestamp=server_ts,
+                server_seq=_parse_int(headers.get("x-frame-number")),
+                content_since=previous.content_since if repeated else arrived,
+                decoded_at=decoded,
+                jpeg=body if self.keep_jpeg else None,
+                camera=self.name,
+                captured_at=captured,
+                lag_s=lag,
+                late=bool(late_reason),
+                late_reason=late_reason,
+            )
             self._seq += 1
             self._repeated += int(repeated)
             self._late += int(frame.late)
@@ -624,8 +678,10 @@ class MjpegCamera:
         if margin is None:
             margin = max(self.DEFAULT_MARGIN_S, median(self._stamp_steps) if self._stamp_steps else 0.0)
         if lag > margin:
-            return lag, (f"arrived {lag * 1e3:.0f} ms behind real time: its server timestamp "
-                         f"says it waited in a queue (stalled reader or congested link)")
+            return lag, (
+                f"arrived {lag * 1e3:.0f} ms behind real time: its server timestamp "
+                f"says it waited in a queue (stalled reader or congested link)"
+            )
         return lag, ""
 
     def _pace_check(self, arrived: float) -> str:
@@ -647,12 +703,16 @@ class MjpegCamera:
         if gap > self.SILENCE_PERIODS * period:
             self._catching_up = True
             self._silence_s = gap
-            return (f"is the first after {gap * 1e3:.0f} ms of silence (frame period "
-                    f"{period * 1e3:.0f} ms): it may have queued up; waiting for real-time pace")
+            return (
+                f"is the first after {gap * 1e3:.0f} ms of silence (frame period "
+                f"{period * 1e3:.0f} ms): it may have queued up; waiting for real-time pace"
+            )
         if self._catching_up:
             if gap < self.PACE_FRACTION * period:
-                return (f"arrived in a burst, {gap * 1e3:.0f} ms after the previous one, after "
-                        f"{self._silence_s * 1e3:.0f} ms of silence (pictures that queued up)")
+                return (
+                    f"arrived in a burst, {gap * 1e3:.0f} ms after the previous one, after "
+                    f"{self._silence_s * 1e3:.0f} ms of silence (pictures that queued up)"
+                )
             self._catching_up = False
         if gap >= self.MIN_PERIOD_S:
             self._paced_gaps.append(gap)
@@ -668,8 +728,15 @@ class SnapshotCamera:
         As for :class:`MjpegCamera`.
     """
 
-    def __init__(self, url: str, username: Optional[str] = None, password: Optional[str] = None,
-                 *, name: Optional[str] = None, timeout_s: float = 2.0):
+    def __init__(
+        self,
+        url: str,
+        username: Optional[str] = None,
+        password: Optional[str] = None,
+        *,
+        name: Optional[str] = None,
+        timeout_s: float = 2.0,
+    ):
         self._host, self._port, self._target = _split_url(url)
         self.url = url
         self.username = username
@@ -686,8 +753,9 @@ class SnapshotCamera:
         CameraError, AuthError, OSError
             When the camera cannot be reached or answers with something that is not a JPEG.
         """
-        conn, response, _ = _open(self._host, self._port, self._target, self.timeout_s,
-                                  self.username, self.password, None)
+        conn, response, _ = _open(
+            self._host, self._port, self._target, self.timeout_s, self.username, self.password, None
+        )
         try:
             if response.status != 200:
                 raise CameraError(f"HTTP {response.status} {response.reason} for {self._target}")
@@ -698,9 +766,15 @@ class SnapshotCamera:
         image = decode_jpeg(body)
         if image is None:
             raise CameraError(f"{self.name}: answer of {len(body)} bytes is not a complete JPEG")
-        frame = Frame(image=image, timestamp=arrived, seq=self._seq,
-                      server_timestamp=_parse_float(response.getheader("X-Timestamp")),
-                      server_seq=_parse_int(response.getheader("X-Frame-Number")),
-                      decoded_at=time.monotonic(), jpeg=body, camera=self.name)
+        frame = Frame(
+            image=image,
+            timestamp=arrived,
+            seq=self._seq,
+            server_timestamp=_parse_float(response.getheader("X-Timestamp")),
+            server_seq=_parse_int(response.getheader("X-Frame-Number")),
+            decoded_at=time.monotonic(),
+            jpeg=body,
+            camera=self.name,
+        )
         self._seq += 1
         return frame

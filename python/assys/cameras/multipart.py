@@ -90,8 +90,13 @@ class MultipartStreamParser:
         server's framing is off, for example a wrong Content-Length.
     """
 
-    def __init__(self, boundary: Union[str, bytes, None] = None, *,
-                 max_part_bytes: int = 16 * 1024 * 1024, max_header_bytes: int = 16 * 1024):
+    def __init__(
+        self,
+        boundary: Union[str, bytes, None] = None,
+        *,
+        max_part_bytes: int = 16 * 1024 * 1024,
+        max_header_bytes: int = 16 * 1024,
+    ):
         self._token: Optional[bytes] = None
         if boundary is not None:
             self._set_boundary(boundary.encode("latin-1") if isinstance(boundary, str) else boundary)
@@ -155,7 +160,7 @@ class MultipartStreamParser:
         if newline < 0:
             return None
         line = bytes(self._buf[:newline])
-        del self._buf[:newline + 1]
+        del self._buf[: newline + 1]
         return line.rstrip(b"\r")
 
     def _seek_delimiter(self) -> bool:
@@ -167,7 +172,7 @@ class MultipartStreamParser:
                     self._buf.clear()
                     return False
                 self.skipped_bytes += newline + 1
-                del self._buf[:newline + 1]
+                del self._buf[: newline + 1]
                 self._skip_rest_of_line = False
             line = self._take_line()
             if line is None:
@@ -196,7 +201,8 @@ class MultipartStreamParser:
                 if len(self._buf) + self._header_bytes > self.max_header_bytes:
                     raise MultipartError(
                         f"part header block exceeds {self.max_header_bytes} bytes; "
-                        "the stream is not multipart or is corrupt")
+                        "the stream is not multipart or is corrupt"
+                    )
                 return False
             self._header_bytes += len(line) + 1
             if self._header_bytes > self.max_header_bytes:
@@ -226,8 +232,7 @@ class MultipartStreamParser:
             except ValueError:
                 length = -1
             if length > self.max_part_bytes:
-                raise MultipartError(
-                    f"part Content-Length {length} exceeds the limit of {self.max_part_bytes} bytes")
+                raise MultipartError(f"part Content-Length {length} exceeds the limit of {self.max_part_bytes} bytes")
             if length >= 0:
                 self._length = length
 
@@ -239,8 +244,8 @@ class MultipartStreamParser:
         if self._length is not None:
             if len(self._buf) < self._length:
                 return None
-            body = bytes(self._buf[:self._length])
-            del self._buf[:self._length]
+            body = bytes(self._buf[: self._length])
+            del self._buf[: self._length]
             return self._finish(body)
         if self._token is None:  # cannot happen: the body follows a delimiter line
             raise MultipartError("multipart body without a known boundary")
@@ -252,7 +257,8 @@ class MultipartStreamParser:
                 if len(self._buf) > self.max_part_bytes:
                     raise MultipartError(
                         f"part without Content-Length exceeds {self.max_part_bytes} bytes "
-                        "before a delimiter line; wrong boundary?")
+                        "before a delimiter line; wrong boundary?"
+                    )
                 self._scan_from = max(0, len(self._buf) - len(token) - 8)
                 return None
             line_start = self._buf.rfind(b"\n", 0, at) + 1
@@ -263,7 +269,7 @@ class MultipartStreamParser:
                     # Could be a delimiter whose line is not complete yet: look again later.
                     self._scan_from = max(0, line_start - 1)
                     return None
-                rest = bytes(self._buf[at + len(token):line_end]).strip()
+                rest = bytes(self._buf[at + len(token) : line_end]).strip()
                 if rest in (b"", b"--"):
                     end = line_start
                     if end > 0 and self._buf[end - 1] == 0x0A:

@@ -68,8 +68,12 @@ class RigRecorder:
             raise RecordingError(f"recording folder {self.folder} is not empty; choose a new one")
         self.quality = quality
 
-    def record(self, duration_s: Optional[float] = None, max_sets: Optional[int] = None,
-               stop_event: Optional[threading.Event] = None) -> RecordingSummary:
+    def record(
+        self,
+        duration_s: Optional[float] = None,
+        max_sets: Optional[int] = None,
+        stop_event: Optional[threading.Event] = None,
+    ) -> RecordingSummary:
         """Record until ``duration_s`` elapsed, ``max_sets`` were written or ``stop_event`` is set.
 
         Raises
@@ -104,22 +108,33 @@ class RigRecorder:
                     relative = f"{name}/{sets:06d}.jpg"
                     jpeg = frame.jpeg
                     if jpeg is None:
-                        ok, buf = cv2.imencode(".jpg", frame.image,
-                                               [cv2.IMWRITE_JPEG_QUALITY, self.quality])
+                        ok, buf = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, self.quality])
                         jpeg = buf.tobytes()
                     (self.folder / relative).write_bytes(jpeg)
-                    writer.writerow([sets, name, relative, f"{frame.timestamp:.6f}",
-                                     "" if frame.server_timestamp is None
-                                     else f"{frame.server_timestamp:.6f}",
-                                     "" if frame.server_seq is None else frame.server_seq,
-                                     frame.seq])
+                    writer.writerow(
+                        [
+                            sets,
+                            name,
+                            relative,
+                            f"{frame.timestamp:.6f}",
+                            "" if frame.server_timestamp is None else f"{frame.server_timestamp:.6f}",
+                            "" if frame.server_seq is None else frame.server_seq,
+                            frame.seq,
+                        ]
+                    )
                 sets += 1
                 previous = result
         elapsed = time.monotonic() - start
-        session = {"cameras": names, "sets": sets, "refusals": refusals,
-                   "duration_s": round(elapsed, 3), "sync_tolerance_s": self.rig.sync_tolerance_s,
-                   "max_age_s": self.rig.max_age_s, "last_refusal": last_refusal,
-                   "recorded_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+        session = {
+            "cameras": names,
+            "sets": sets,
+            "refusals": refusals,
+            "duration_s": round(elapsed, 3),
+            "sync_tolerance_s": self.rig.sync_tolerance_s,
+            "max_age_s": self.rig.max_age_s,
+            "last_refusal": last_refusal,
+            "recorded_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        }
         (self.folder / "session.json").write_text(json.dumps(session, indent=2) + "\n")
         return RecordingSummary(self.folder, sets, refusals, elapsed, last_refusal)
 
@@ -159,14 +174,14 @@ class Recording:
         with open(index, newline="") as stream:
             reader = csv.DictReader(stream)
             if reader.fieldnames is None or not set(INDEX_COLUMNS) <= set(reader.fieldnames):
-                raise RecordingError(f"{index}: header must hold {', '.join(INDEX_COLUMNS)}, "
-                                     f"got {reader.fieldnames}")
+                raise RecordingError(f"{index}: header must hold {', '.join(INDEX_COLUMNS)}, got {reader.fieldnames}")
             for line, row in enumerate(reader, start=2):
                 try:
                     number, stamp = int(row["set"]), float(row["timestamp"])
                 except (TypeError, ValueError):
-                    raise RecordingError(f"{index}:{line}: set and timestamp must be numbers, "
-                                         f"got {row['set']!r}, {row['timestamp']!r}") from None
+                    raise RecordingError(
+                        f"{index}:{line}: set and timestamp must be numbers, got {row['set']!r}, {row['timestamp']!r}"
+                    ) from None
                 if row["camera"] not in cameras:
                     cameras.append(row["camera"])
                 path = self.folder / row["file"]
@@ -178,8 +193,9 @@ class Recording:
         numbers = sorted(rows)
         incomplete = [n for n in numbers if len(rows[n]) != len(cameras)]
         if incomplete:
-            raise RecordingError(f"{index}: set {incomplete[0]} lacks a picture of "
-                                 f"{sorted(set(cameras) - set(rows[incomplete[0]]))}")
+            raise RecordingError(
+                f"{index}: set {incomplete[0]} lacks a picture of {sorted(set(cameras) - set(rows[incomplete[0]]))}"
+            )
         self.cameras = cameras
         self._sets = [rows[n] for n in numbers]
         first = min(row["timestamp"] for row in self._sets[0].values())

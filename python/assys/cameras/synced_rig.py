@@ -93,8 +93,14 @@ class SyncedRig:
         a set carries one.
     """
 
-    def __init__(self, cameras: Sequence[MjpegCamera], sync_tolerance_s: float = 0.025,
-                 max_age_s: float = 0.2, *, check_server_clocks: bool = True):
+    def __init__(
+        self,
+        cameras: Sequence[MjpegCamera],
+        sync_tolerance_s: float = 0.025,
+        max_age_s: float = 0.2,
+        *,
+        check_server_clocks: bool = True,
+    ):
         cameras = list(cameras)
         if not cameras:
             raise ValueError("SyncedRig needs at least one camera")
@@ -102,8 +108,7 @@ class SyncedRig:
         if len(set(names)) != len(names):
             raise ValueError(f"camera names must be unique (they name cameras in refusals): {names}")
         if not sync_tolerance_s > 0 or not max_age_s > 0:
-            raise ValueError(f"sync_tolerance_s and max_age_s must be > 0, got "
-                             f"{sync_tolerance_s} and {max_age_s}")
+            raise ValueError(f"sync_tolerance_s and max_age_s must be > 0, got {sync_tolerance_s} and {max_age_s}")
         self.cameras = cameras
         self.sync_tolerance_s = float(sync_tolerance_s)
         self.max_age_s = float(max_age_s)
@@ -113,12 +118,19 @@ class SyncedRig:
             camera.add_listener(self._on_frame)
 
     @classmethod
-    def from_urls(cls, urls: Sequence[str], username: Optional[str] = None,
-                  password: Optional[str] = None, sync_tolerance_s: float = 0.025,
-                  max_age_s: float = 0.2, **camera_options) -> "SyncedRig":
+    def from_urls(
+        cls,
+        urls: Sequence[str],
+        username: Optional[str] = None,
+        password: Optional[str] = None,
+        sync_tolerance_s: float = 0.025,
+        max_age_s: float = 0.2,
+        **camera_options,
+    ) -> "SyncedRig":
         """A rig of :class:`MjpegCamera` named ``cam1..camN`` (not started)."""
-        cameras = [MjpegCamera(url, username, password, name=f"cam{i + 1}", **camera_options)
-                   for i, url in enumerate(urls)]
+        cameras = [
+            MjpegCamera(url, username, password, name=f"cam{i + 1}", **camera_options) for i, url in enumerate(urls)
+        ]
         return cls(cameras, sync_tolerance_s, max_age_s)
 
     def _on_frame(self, frame: Frame) -> None:
@@ -158,8 +170,10 @@ class SyncedRig:
         now = time.monotonic() if now is None else float(now)
         recents = [camera.recent() for camera in self.cameras]
         ages = tuple(None if not r else now - r[-1].captured_at for r in recents)
-        fresh = [[f for f in r if not f.late and now - f.captured_at <= self.max_age_s
-                  and f.content_since <= now] for r in recents]
+        fresh = [
+            [f for f in r if not f.late and now - f.captured_at <= self.max_age_s and f.content_since <= now]
+            for r in recents
+        ]
         stale = [i for i, candidates in enumerate(fresh) if not candidates]
         if stale:
             names = tuple(self.cameras[i].name for i in stale)
@@ -167,16 +181,18 @@ class SyncedRig:
             return SyncResult(None, f"stale: {reasons}", None, ages, names, now)
 
         best_failed = None  # (arrival spread, set) of the freshest set failing the clock check
-        anchors = sorted(((f.content_since, i, f) for i, cands in enumerate(fresh) for f in cands),
-                         key=lambda item: item[0], reverse=True)
+        anchors = sorted(
+            ((f.content_since, i, f) for i, cands in enumerate(fresh) for f in cands),
+            key=lambda item: item[0],
+            reverse=True,
+        )
         for t_anchor, i_anchor, anchor in anchors:
             chosen = []
             for i, candidates in enumerate(fresh):
                 if i == i_anchor:
                     chosen.append(anchor)
                     continue
-                inside = [f for f in candidates
-                          if t_anchor <= f.content_since <= t_anchor + self.sync_tolerance_s]
+                inside = [f for f in candidates if t_anchor <= f.content_since <= t_anchor + self.sync_tolerance_s]
                 if not inside:
                     break
                 chosen.append(min(inside, key=lambda f: f.content_since))
@@ -192,12 +208,13 @@ class SyncedRig:
         newest = [r[-1] for r in fresh]
         spread = max(f.content_since for f in newest) - min(f.content_since for f in newest)
         lagging = min(range(len(newest)), key=lambda i: newest[i].content_since)
-        detail = ", ".join(f"{c.name} {_ms(now - f.content_since)} old"
-                           for c, f in zip(self.cameras, newest))
-        reason = (f"unsynchronised: no set within the sync tolerance of "
-                  f"{_ms(self.sync_tolerance_s)} among pictures younger than "
-                  f"{_ms(self.max_age_s)}; newest pictures spread {_ms(spread)} ({detail}); "
-                  f"{self.cameras[lagging].name} lags")
+        detail = ", ".join(f"{c.name} {_ms(now - f.content_since)} old" for c, f in zip(self.cameras, newest))
+        reason = (
+            f"unsynchronised: no set within the sync tolerance of "
+            f"{_ms(self.sync_tolerance_s)} among pictures younger than "
+            f"{_ms(self.max_age_s)}; newest pictures spread {_ms(spread)} ({detail}); "
+            f"{self.cameras[lagging].name} lags"
+        )
         return SyncResult(None, reason, spread, ages, (), now)
 
     def wait(self, timeout_s: float = 1.0, after: Optional[SyncResult] = None) -> SyncResult:
@@ -214,9 +231,15 @@ class SyncedRig:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 if result.ok:  # a set exists, but it is the one the caller already has
-                    return SyncResult(None, f"no new set within {_ms(timeout_s)}: the newest "
-                                      "synchronised set is the one already handed out",
-                                      result.spread_s, result.ages_s, (), result.checked_at)
+                    return SyncResult(
+                        None,
+                        f"no new set within {_ms(timeout_s)}: the newest "
+                        "synchronised set is the one already handed out",
+                        result.spread_s,
+                        result.ages_s,
+                        (),
+                        result.checked_at,
+                    )
                 return result
             with self._new_frame:
                 self._new_frame.wait(min(remaining, 0.05))
@@ -232,8 +255,10 @@ class SyncedRig:
             if newest.late and now - newest.captured_at <= self.max_age_s:
                 text = f"{camera.name} newest picture {newest.late_reason}"
             elif newest.repeated:
-                text = (f"{camera.name} repeats one picture: content {_ms(now - newest.captured_at)}"
-                        f" old although delivered {_ms(now - newest.timestamp)} ago (frozen camera)")
+                text = (
+                    f"{camera.name} repeats one picture: content {_ms(now - newest.captured_at)}"
+                    f" old although delivered {_ms(now - newest.timestamp)} ago (frozen camera)"
+                )
                 text += f" > max age {_ms(self.max_age_s)}"
             else:
                 text = f"{camera.name} newest picture is {_ms(now - newest.captured_at)} old"
@@ -260,8 +285,10 @@ class SyncedRig:
         outlier = max(range(len(frames)), key=lambda i: abs(offsets[i] - centre))
         stamps = [f.server_timestamp for f in frames]
         arrival_spread = max(f.content_since for f in frames) - min(f.content_since for f in frames)
-        return (f"unsynchronised clocks: pictures arrived within {_ms(arrival_spread)} but their "
-                f"server timestamps spread {_ms(max(stamps) - min(stamps))} > tolerance "
-                f"{_ms(self.sync_tolerance_s)}; {self.cameras[outlier].name}'s clock is off by "
-                f"{_ms(centre - offsets[outlier])} relative to the others "
-                "(skewed camera clock, or pictures of different instants)")
+        return (
+            f"unsynchronised clocks: pictures arrived within {_ms(arrival_spread)} but their "
+            f"server timestamps spread {_ms(max(stamps) - min(stamps))} > tolerance "
+            f"{_ms(self.sync_tolerance_s)}; {self.cameras[outlier].name}'s clock is off by "
+            f"{_ms(centre - offsets[outlier])} relative to the others "
+            "(skewed camera clock, or pictures of different instants)"
+        )

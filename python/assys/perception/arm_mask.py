@@ -77,7 +77,7 @@ class ArmEraser:
             w, h = cam.image_size
             static = np.zeros((h, w), np.uint8)
             for x, y, rw, rh in ignore_px:
-                static[max(0, int(y)):int(y + rh), max(0, int(x)):int(x + rw)] = 1
+                static[max(0, int(y)) : int(y + rh), max(0, int(x)) : int(x + rw)] = 1
             self._static.append(static)
 
     @property

@@ -17,8 +17,17 @@ import numpy as np
 
 from ..box import Box
 
-__all__ = ["BoxFitConfig", "BoxFit", "BoxFitError", "ImageRefinement", "select_top_face", "fit_box_from_top_corners",
-           "refine_box_in_images", "perturbed_camera", "calibration_corner_covariance"]
+__all__ = [
+    "BoxFitConfig",
+    "BoxFit",
+    "BoxFitError",
+    "ImageRefinement",
+    "select_top_face",
+    "fit_box_from_top_corners",
+    "refine_box_in_images",
+    "perturbed_camera",
+    "calibration_corner_covariance",
+]
 
 
 class BoxFitError(ValueError):
@@ -29,13 +38,13 @@ class BoxFitError(ValueError):
 class BoxFitConfig:
     """Tolerances of the top-face fit (mm, degrees)."""
 
-    min_height_mm: float = 60.0         # top-face candidates must be this far above the floor
-    plane_tolerance_mm: float = 15.0    # top corners agree in height within this
-    angle_tolerance_deg: float = 6.0    # corner angles are 90 deg within this
-    max_residual_mm: float = 8.0        # RMS distance of the corners to the fitted rectangle
+    min_height_mm: float = 60.0  # top-face candidates must be this far above the floor
+    plane_tolerance_mm: float = 15.0  # top corners agree in height within this
+    angle_tolerance_deg: float = 6.0  # corner angles are 90 deg within this
+    max_residual_mm: float = 8.0  # RMS distance of the corners to the fitted rectangle
     min_edge_mm: float = 40.0
     max_edge_mm: float = 1500.0
-    duplicate_mm: float = 20.0          # two candidates closer than this are one corner
+    duplicate_mm: float = 20.0  # two candidates closer than this are one corner
 
 
 @dataclass(frozen=True)
@@ -132,7 +141,7 @@ def fit_box_from_top_corners(top: np.ndarray, config: BoxFitConfig = BoxFitConfi
     signs = np.sign(local)
     residual_xy = local - signs * half
     height = float(corners[:, 2].mean())
-    residual = np.sqrt(np.mean(np.sum(residual_xy ** 2, axis=1) + (corners[:, 2] - height) ** 2))
+    residual = np.sqrt(np.mean(np.sum(residual_xy**2, axis=1) + (corners[:, 2] - height) ** 2))
     if not np.all(np.abs(signs) == 1) or len({tuple(s) for s in signs}) != 4:
         raise BoxFitError("top corners do not surround their centre like a rectangle's")
     size_xy = 2 * half
@@ -144,8 +153,12 @@ def fit_box_from_top_corners(top: np.ndarray, config: BoxFitConfig = BoxFitConfi
         raise BoxFitError(f"rectangle fit residual {residual:.1f} mm exceeds {config.max_residual_mm} mm")
     # A 3-corner fit has no redundancy in the plane: report the residual floor of one corner's noise.
     uncertainty = residual if n_measured == 4 else max(residual, 0.5 * config.max_residual_mm)
-    box = Box(np.array([centre[0], centre[1], height / 2.0]), np.array([size_xy[0], size_xy[1], height]),
-              float(np.degrees(yaw)), uncertainty_mm=float(uncertainty))
+    box = Box(
+        np.array([centre[0], centre[1], height / 2.0]),
+        np.array([size_xy[0], size_xy[1], height]),
+        float(np.degrees(yaw)),
+        uncertainty_mm=float(uncertainty),
+    )
     return BoxFit(box, _order_ccw(top), n_measured, float(residual))
 
 
@@ -154,11 +167,11 @@ class ImageRefinement:
     """Outcome of :func:`refine_box_in_images`."""
 
     box: Box
-    residual_px: float      # RMS image residual of the used corners
-    n_observations: int     # detected corners used (each a 2D observation)
+    residual_px: float  # RMS image residual of the used corners
+    n_observations: int  # detected corners used (each a 2D observation)
     corner_sigma_mm: float  # 1-sigma position uncertainty of a top corner, from the residuals
-    params: np.ndarray = None          # (cx, cy, height, yaw rad, size a, size b) at the optimum
-    observations: tuple = ()           # (view, top corner k, detected pixel (2,)) used
+    params: np.ndarray = None  # (cx, cy, height, yaw rad, size a, size b) at the optimum
+    observations: tuple = ()  # (view, top corner k, detected pixel (2,)) used
     corner_cov_mm2: np.ndarray = None  # (12, 12) covariance of the 4 top corners from the residuals
 
 
@@ -170,8 +183,9 @@ def _top_corners_from_params(p: np.ndarray) -> np.ndarray:
     return np.column_stack([xy, np.full(4, h)])
 
 
-def refine_box_in_images(box: Box, cameras, corners_per_view, search_px: float = 3.0,
-                         iterations: int = 8) -> ImageRefinement | None:
+def refine_box_in_images(
+    box: Box, cameras, corners_per_view, search_px: float = 3.0, iterations: int = 8
+) -> ImageRefinement | None:
     """Adjust the box (centre x, y, height, yaw, top size) to the detected corners of all views.
 
     Triangulation uses only corners matched in three views; this model fit uses every detected
@@ -179,8 +193,9 @@ def refine_box_in_images(box: Box, cameras, corners_per_view, search_px: float =
     residual (Gauss-Newton with Levenberg damping, numerical Jacobian). Returns None when fewer
     than 5 observations are available (then the triangulated fit stands).
     """
-    p = np.array([box.center_mm[0], box.center_mm[1], box.size_mm[2], np.radians(box.yaw_deg),
-                  box.size_mm[0], box.size_mm[1]])
+    p = np.array(
+        [box.center_mm[0], box.center_mm[1], box.size_mm[2], np.radians(box.yaw_deg), box.size_mm[0], box.size_mm[1]]
+    )
     predicted = [cam.project(_top_corners_from_params(p)) for cam in cameras]
     obs = []  # (view, corner k, detected pixel)
     for v, (pred, det) in enumerate(zip(predicted, corners_per_view)):
@@ -234,15 +249,20 @@ def refine_box_in_images(box: Box, cameras, corners_per_view, search_px: float =
         return None
     # Propagate to the corner positions (numerically) for a per-corner sigma in mm.
     base = _top_corners_from_params(p).ravel()
-    Jc = np.column_stack([(_top_corners_from_params(p + step * e).ravel() - base) / step[i] for i, e in enumerate(np.eye(6))])
+    Jc = np.column_stack(
+        [(_top_corners_from_params(p + step * e).ravel() - base) / step[i] for i, e in enumerate(np.eye(6))]
+    )
     corner_cov = Jc @ cov @ Jc.T
-    corner_sigma = float(np.sqrt(max(np.trace(corner_cov[3 * k:3 * k + 3, 3 * k:3 * k + 3]) for k in range(4))))
+    corner_sigma = float(np.sqrt(max(np.trace(corner_cov[3 * k : 3 * k + 3, 3 * k : 3 * k + 3]) for k in range(4))))
     if p[4] <= 0 or p[5] <= 0 or p[2] <= 0:
         return None
-    refined = Box(np.array([p[0], p[1], p[2] / 2.0]), np.array([p[4], p[5], p[2]]), float(np.degrees(p[3])),
-                  uncertainty_mm=corner_sigma)
-    return ImageRefinement(refined, float(np.sqrt(r @ r / m)), len(obs), corner_sigma, p.copy(), tuple(obs),
-                           corner_cov)
+    refined = Box(
+        np.array([p[0], p[1], p[2] / 2.0]),
+        np.array([p[4], p[5], p[2]]),
+        float(np.degrees(p[3])),
+        uncertainty_mm=corner_sigma,
+    )
+    return ImageRefinement(refined, float(np.sqrt(r @ r / m)), len(obs), corner_sigma, p.copy(), tuple(obs), corner_cov)
 
 
 _PARAM_STEP = np.array([0.05, 0.05, 0.05, 1e-4, 0.05, 0.05])
@@ -255,12 +275,14 @@ def perturbed_camera(camera, delta_center_mm=(0.0, 0.0, 0.0), delta_rotation_deg
 
     rvec = np.radians(np.asarray(delta_rotation_deg, float)).reshape(3, 1)
     turn = cv2.Rodrigues(rvec)[0]
-    R = camera.R @ turn.T                       # world_from_cam' = turn @ world_from_cam
+    R = camera.R @ turn.T  # world_from_cam' = turn @ world_from_cam
     center = camera.center_world + np.asarray(delta_center_mm, float)
     return Camera(camera.K, camera.dist, R, -R @ center, camera.image_size, camera.name)
 
 
-def calibration_corner_covariance(refinement: ImageRefinement, cameras, shift_mm: float, angle_deg: float) -> np.ndarray:
+def calibration_corner_covariance(
+    refinement: ImageRefinement, cameras, shift_mm: float, angle_deg: float
+) -> np.ndarray:
     """Covariance (12, 12) of the refined box's 4 top corners caused by camera pose errors.
 
     Each camera's pose is off by a shift of ``shift_mm`` and a turn of ``angle_deg`` (RMS
@@ -284,11 +306,16 @@ def calibration_corner_covariance(refinement: ImageRefinement, cameras, shift_mm
 
     cams = list(cameras)
     r0 = residuals(p, cams)
-    Jp = np.column_stack([(residuals(p + _PARAM_STEP * e, cams) - r0) / _PARAM_STEP[i]
-                          for i, e in enumerate(np.eye(6))])
+    Jp = np.column_stack(
+        [(residuals(p + _PARAM_STEP * e, cams) - r0) / _PARAM_STEP[i] for i, e in enumerate(np.eye(6))]
+    )
     base = _top_corners_from_params(p).ravel()
-    Jc = np.column_stack([(_top_corners_from_params(p + _PARAM_STEP * e).ravel() - base) / _PARAM_STEP[i]
-                          for i, e in enumerate(np.eye(6))])
+    Jc = np.column_stack(
+        [
+            (_top_corners_from_params(p + _PARAM_STEP * e).ravel() - base) / _PARAM_STEP[i]
+            for i, e in enumerate(np.eye(6))
+        ]
+    )
     try:
         solve = np.linalg.pinv(Jp.T @ Jp) @ Jp.T
     except np.linalg.LinAlgError:
@@ -310,5 +337,5 @@ def calibration_corner_covariance(refinement: ImageRefinement, cameras, shift_mm
             perturbed[v] = moved
             dr = (residuals(p, perturbed) - r0) / step
             dcorners = Jc @ (-solve @ dr)
-            cov += sigma ** 2 * np.outer(dcorners, dcorners)
+            cov += sigma**2 * np.outer(dcorners, dcorners)
     return cov

@@ -106,24 +106,29 @@ class PerceptionConfig:
     box_fit: BoxFitConfig = field(default_factory=BoxFitConfig)
 
     def __post_init__(self):
-        check_fields(self, positive=("match_tol_px", "max_reprojection_px", "voxel_mm", "min_cluster_volume_mm3"),
-                     non_negative=("calib_shift_mm", "calib_angle_deg"),
-                     integers=("still_frames", "background_frames", "adapt_every"))
+        check_fields(
+            self,
+            positive=("match_tol_px", "max_reprojection_px", "voxel_mm", "min_cluster_volume_mm3"),
+            non_negative=("calib_shift_mm", "calib_angle_deg"),
+            integers=("still_frames", "background_frames", "adapt_every"),
+        )
         if not isinstance(self.change, dict):
             raise ValueError(f"change must be a table of ChangeConfig fields, got {type(self.change).__name__}")
         for lo_name, hi_name in (("workspace_min_mm", "workspace_max_mm"), ("guarded_min_mm", "guarded_max_mm")):
             lo, hi = np.asarray(getattr(self, lo_name), float), np.asarray(getattr(self, hi_name), float)
             if lo.shape != (3,) or hi.shape != (3,) or np.any(lo >= hi):
-                raise ValueError(f"{lo_name} {getattr(self, lo_name)} must be 3 values below {hi_name} "
-                                 f"{getattr(self, hi_name)}")
+                raise ValueError(
+                    f"{lo_name} {getattr(self, lo_name)} must be 3 values below {hi_name} {getattr(self, hi_name)}"
+                )
 
     @classmethod
     def from_dict(cls, values: dict, where: str = "perception") -> "PerceptionConfig":
         """Build from a mapping (e.g. a TOML table); unknown keys are errors naming the key."""
         kwargs = dict(check_known_keys(values, dataclass_keys(cls), where))
         if "box_fit" in kwargs:
-            kwargs["box_fit"] = BoxFitConfig(**check_known_keys(kwargs["box_fit"], dataclass_keys(BoxFitConfig),
-                                                                f"{where}.box_fit"))
+            kwargs["box_fit"] = BoxFitConfig(
+                **check_known_keys(kwargs["box_fit"], dataclass_keys(BoxFitConfig), f"{where}.box_fit")
+            )
         for key in ("workspace_min_mm", "workspace_max_mm", "guarded_min_mm", "guarded_max_mm"):
             if key in kwargs:
                 kwargs[key] = tuple(kwargs[key])

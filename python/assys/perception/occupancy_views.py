@@ -35,29 +35,41 @@ import numpy as np
 from ..box import Box
 from .overlay import draw_box
 
-__all__ = ["Panel", "Picture", "occupancy_views", "coverage_map", "draw_voxels_over", "occupancy_over_views",
-           "draw_labels", "encode_png", "occupancy_summary", "occupancy_png", "coverage_summary", "coverage_png",
-           "COLOURS"]
+__all__ = [
+    "Panel",
+    "Picture",
+    "occupancy_views",
+    "coverage_map",
+    "draw_voxels_over",
+    "occupancy_over_views",
+    "draw_labels",
+    "encode_png",
+    "occupancy_summary",
+    "occupancy_png",
+    "coverage_summary",
+    "coverage_png",
+    "COLOURS",
+]
 
 FREE, OCCUPIED, ROBOT, BLIND = 0, 1, 2, 3
 BACKGROUND, FOREGROUND, SHADOW, UNKNOWN = 0, 1, 2, 3
 
 # BGR. Chosen to stay apart for the common colour blindnesses: red/orange vs blue/violet vs grey.
 COLOURS = {
-    "occupied": (40, 40, 230),          # occupied, a camera sees foreground there
-    "hidden": (0, 140, 255),            # occupied only because no camera can prove it free
-    "robot": (255, 90, 40),             # inside the arm's padded capsules (blue)
-    "blind": (110, 110, 110),           # no camera has it in view
+    "occupied": (40, 40, 230),  # occupied, a camera sees foreground there
+    "hidden": (0, 140, 255),  # occupied only because no camera can prove it free
+    "robot": (255, 90, 40),  # inside the arm's padded capsules (blue)
+    "blind": (110, 110, 110),  # no camera has it in view
     "free": (38, 38, 38),
-    "box": (60, 220, 60),               # cluster boxes that are obstacles
-    "box_other": (0, 230, 255),         # clusters that do not count
+    "box": (60, 220, 60),  # cluster boxes that are obstacles
+    "box_other": (0, 230, 255),  # clusters that do not count
     "truth": (255, 255, 255),
-    "shadow": (240, 240, 0),            # shadow pixels (cyan)
-    "unknown": (200, 60, 200),          # unknown pixels (magenta, as the arm mask outline)
-    "cov0": (40, 40, 220),              # no camera
-    "cov1": (0, 170, 255),              # one camera
-    "cov2": (90, 190, 90),              # two cameras
-    "cov3": (40, 130, 40),              # three or more
+    "shadow": (240, 240, 0),  # shadow pixels (cyan)
+    "unknown": (200, 60, 200),  # unknown pixels (magenta, as the arm mask outline)
+    "cov0": (40, 40, 220),  # no camera
+    "cov1": (0, 170, 255),  # one camera
+    "cov2": (90, 190, 90),  # two cameras
+    "cov3": (40, 130, 40),  # three or more
     "camera": (255, 255, 255),
 }
 _BG = (24, 24, 24)
@@ -191,7 +203,7 @@ def _paint_cells(img, panel: Panel, colour_img: np.ndarray, mask: np.ndarray) ->
     m = np.ascontiguousarray(np.transpose(mask, (1, 0))[::-1]).astype(np.uint8)
     big = cv2.resize(np.ascontiguousarray(cells), (w, h), interpolation=cv2.INTER_NEAREST)
     big_m = cv2.resize(m, (w, h), interpolation=cv2.INTER_NEAREST)
-    cv2.copyTo(big, big_m, img[top:top + h, left:left + w])
+    cv2.copyTo(big, big_m, img[top : top + h, left : left + w])
 
 
 def _box_outline(img, panel: Panel, box: Box, colour, thickness=2, dashed=False) -> None:
@@ -199,7 +211,7 @@ def _box_outline(img, panel: Panel, box: Box, colour, thickness=2, dashed=False)
     clipped to the panel (a rotated box may reach past the guarded volume)."""
     corners = box.corners()
     left, top, w, h = panel.rect_px
-    img = img[top:top + h, left:left + w]  # a view: OpenCV clips the lines to it
+    img = img[top : top + h, left : left + w]  # a view: OpenCV clips the lines to it
     pts = (panel.pixel(corners[:, panel.axes[0]], corners[:, panel.axes[1]]) - [left, top]).astype(np.float32)
     hull = cv2.convexHull(pts).reshape(-1, 2)
     if dashed:
@@ -208,8 +220,15 @@ def _box_outline(img, panel: Panel, box: Box, colour, thickness=2, dashed=False)
             for k in range(0, n, 2):
                 p = a + (b - a) * k / n
                 q = a + (b - a) * min(k + 1, n) / n
-                cv2.line(img, tuple(np.round(p * 4).astype(int)), tuple(np.round(q * 4).astype(int)), colour,
-                         1, cv2.LINE_AA, shift=2)
+                cv2.line(
+                    img,
+                    tuple(np.round(p * 4).astype(int)),
+                    tuple(np.round(q * 4).astype(int)),
+                    colour,
+                    1,
+                    cv2.LINE_AA,
+                    shift=2,
+                )
     else:
         cv2.polylines(img, [np.round(hull * 4).astype(np.int32)], True, colour, thickness, cv2.LINE_AA, shift=2)
 
@@ -252,9 +271,19 @@ def _cameras_on_top(img, panel: Panel, cameras) -> None:
 
 
 # --------------------------------------------------------------------------- occupancy views
-def occupancy_views(grid, origin_mm, voxel_mm, boxes: Sequence = (), *, evidence=None, counts=None,
-                    truth: Sequence[Box] = (), cameras=None, title: str = "", px_per_mm: Optional[float] = None
-                    ) -> Picture:
+def occupancy_views(
+    grid,
+    origin_mm,
+    voxel_mm,
+    boxes: Sequence = (),
+    *,
+    evidence=None,
+    counts=None,
+    truth: Sequence[Box] = (),
+    cameras=None,
+    title: str = "",
+    px_per_mm: Optional[float] = None,
+) -> Picture:
     """Top (x-y) and side (x-z, y-z) views of the voxel grid with the clusters' boxes.
 
     Each view is an orthographic projection along the third axis: a cell shows the most important
@@ -309,8 +338,7 @@ def occupancy_views(grid, origin_mm, voxel_mm, boxes: Sequence = (), *, evidence
     panels = {
         "top": Panel("top", (0, 1), (margin_l, margin_t, wx, wy), ((lo[0], hi[0]), (lo[1], hi[1]))),
         "xz": Panel("xz", (0, 2), (margin_l, margin_t + wy + gap, wx, wz), ((lo[0], hi[0]), (lo[2], hi[2]))),
-        "yz": Panel("yz", (1, 2), (margin_l + wx + gap, margin_t + wy + gap, wy, wz),
-                    ((lo[1], hi[1]), (lo[2], hi[2]))),
+        "yz": Panel("yz", (1, 2), (margin_l + wx + gap, margin_t + wy + gap, wy, wz), ((lo[1], hi[1]), (lo[2], hi[2]))),
     }
     titles = {"top": "top view (from above)", "xz": "side view x-z (from -y)", "yz": "side view y-z (from +x)"}
     for name, panel in panels.items():
@@ -334,8 +362,12 @@ def occupancy_views(grid, origin_mm, voxel_mm, boxes: Sequence = (), *, evidence
     entries = [(COLOURS["occupied"], "occupied" + (" (seen by a camera)" if ev is not None else ""), "fill")]
     if ev is not None:
         entries.append((COLOURS["hidden"], "occupied: hidden, no camera sees", "fill"))
-    entries += [(COLOURS["robot"], "robot (padded arm)", "fill"), (COLOURS["blind"], "blind (no camera in view)", "fill"),
-                (COLOURS["free"], "free", "fill"), (COLOURS["box"], "obstacle box (to the planner)", "line")]
+    entries += [
+        (COLOURS["robot"], "robot (padded arm)", "fill"),
+        (COLOURS["blind"], "blind (no camera in view)", "fill"),
+        (COLOURS["free"], "free", "fill"),
+        (COLOURS["box"], "obstacle box (to the planner)", "line"),
+    ]
     if counts is not None and not all(flags):
         entries.append((COLOURS["box_other"], "cluster, not an obstacle", "line"))
     if truth:
@@ -345,7 +377,7 @@ def occupancy_views(grid, origin_mm, voxel_mm, boxes: Sequence = (), *, evidence
     lx = margin_l + wx + gap
     y = _legend(img, (lx, margin_t + 12), entries)
     nocc = int(occ.sum())
-    _text(img, f"{nocc} occupied voxels of {voxel:g} mm = {nocc * voxel ** 3 / 1e9:.3f} m^3", (lx, y + 6), 0.42)
+    _text(img, f"{nocc} occupied voxels of {voxel:g} mm = {nocc * voxel**3 / 1e9:.3f} m^3", (lx, y + 6), 0.42)
     _text(img, f"{len(box_list)} box(es)", (lx, y + 26), 0.42)
     if title:
         _text(img, _fit(title, width - 20, 0.55), (10, 22), 0.55)
@@ -367,7 +399,7 @@ def _blend(img: np.ndarray, mask: np.ndarray, colour, alpha: float) -> None:
     x, y, w, h = cv2.boundingRect(mask)
     if w == 0 or h == 0:
         return
-    roi, m = img[y:y + h, x:x + w], mask[y:y + h, x:x + w]
+    roi, m = img[y : y + h, x : x + w], mask[y : y + h, x : x + w]
     layer = np.empty_like(roi)
     layer[:] = colour
     mixed = cv2.addWeighted(roi, 1.0 - alpha, layer, alpha, 0.0)
@@ -400,8 +432,9 @@ _CENTRES: list = []  # the last few (grid, evidence, key, centres): one set's vi
 _CENTRES_LOCK = threading.Lock()
 
 
-def _centres(g: np.ndarray, kind: str, origin: np.ndarray, voxel: float, max_points: int,
-             ev: Optional[np.ndarray] = None) -> np.ndarray:
+def _centres(
+    g: np.ndarray, kind: str, origin: np.ndarray, voxel: float, max_points: int, ev: Optional[np.ndarray] = None
+) -> np.ndarray:
     """Centres (N, 3), mm, of the voxels of one kind (a regular subset above ``max_points``).
 
     ``kind``: ``"occupied"`` (all OCCUPIED, or with ``ev`` those a camera sees as foreground),
@@ -430,8 +463,20 @@ def _centres(g: np.ndarray, kind: str, origin: np.ndarray, voxel: float, max_poi
     return centres
 
 
-def draw_voxels_over(img: np.ndarray, camera, grid, origin_mm, voxel_mm, boxes: Sequence = (), *, counts=None,
-                     states=(OCCUPIED,), evidence=None, alpha: float = 0.45, max_points: int = 200000) -> int:
+def draw_voxels_over(
+    img: np.ndarray,
+    camera,
+    grid,
+    origin_mm,
+    voxel_mm,
+    boxes: Sequence = (),
+    *,
+    counts=None,
+    states=(OCCUPIED,),
+    evidence=None,
+    alpha: float = 0.45,
+    max_points: int = 200000,
+) -> int:
     """Project the centres of the voxels in ``states`` into ``camera``'s picture, in place.
 
     Every voxel centre becomes a disc of about the voxel's projected size, blended over the image
@@ -461,8 +506,10 @@ def draw_voxels_over(img: np.ndarray, camera, grid, origin_mm, voxel_mm, boxes: 
     origin, voxel = _origin_voxel(origin_mm, voxel_mm)
     h, w = img.shape[:2]
     if (w, h) != tuple(camera.image_size):
-        raise ValueError(f"image is {w}x{h} but {getattr(camera, 'name', 'the camera')} is "
-                         f"{camera.image_size[0]}x{camera.image_size[1]}")
+        raise ValueError(
+            f"image is {w}x{h} but {getattr(camera, 'name', 'the camera')} is "
+            f"{camera.image_size[0]}x{camera.image_size[1]}"
+        )
     ev = None if evidence is None else _grid(evidence, "evidence")
     if ev is not None and ev.shape != g.shape:
         raise ValueError(f"evidence must have the grid's shape {g.shape}, got {ev.shape}")
@@ -505,8 +552,19 @@ def draw_voxels_over(img: np.ndarray, camera, grid, origin_mm, voxel_mm, boxes: 
     return inside_total
 
 
-def occupancy_over_views(frames, cameras, grid, origin_mm, voxel_mm, boxes: Sequence = (), *, labels=None,
-                         counts=None, evidence=None, title: str = "") -> np.ndarray:
+def occupancy_over_views(
+    frames,
+    cameras,
+    grid,
+    origin_mm,
+    voxel_mm,
+    boxes: Sequence = (),
+    *,
+    labels=None,
+    counts=None,
+    evidence=None,
+    title: str = "",
+) -> np.ndarray:
     """The camera images side by side, each with :func:`draw_labels` (shadows, unknown) and
     :func:`draw_voxels_over` (occupied and robot voxels, boxes), the camera's name and a legend.
 
@@ -535,8 +593,9 @@ def occupancy_over_views(frames, cameras, grid, origin_mm, voxel_mm, boxes: Sequ
             img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
         if labels is not None:
             draw_labels(img, labels[v])
-        draw_voxels_over(img, cam, grid, origin_mm, voxel_mm, boxes, counts=counts, states=(OCCUPIED, ROBOT),
-                         evidence=evidence)
+        draw_voxels_over(
+            img, cam, grid, origin_mm, voxel_mm, boxes, counts=counts, states=(OCCUPIED, ROBOT), evidence=evidence
+        )
         name = getattr(cam, "name", None) or f"view {v + 1}"
         cv2.rectangle(img, (0, img.shape[0] - 26), (img.shape[1], img.shape[0]), (0, 0, 0), -1)
         _text(img, name, (8, img.shape[0] - 8), 0.55)
@@ -563,8 +622,18 @@ def _legend_strip(img, with_labels: bool, with_hidden: bool = False) -> None:
 
 
 # --------------------------------------------------------------------------- coverage
-def coverage_map(coverage, origin_mm, voxel_mm, band_mm: float = 400.0, *, cameras=None, title: str = "",
-                 px_per_mm: Optional[float] = None, columns: int = 3, outline_mm=None) -> Picture:
+def coverage_map(
+    coverage,
+    origin_mm,
+    voxel_mm,
+    band_mm: float = 400.0,
+    *,
+    cameras=None,
+    title: str = "",
+    px_per_mm: Optional[float] = None,
+    columns: int = 3,
+    outline_mm=None,
+) -> Picture:
     """Top views of the camera coverage, one per height band.
 
     A cell of a band's view is coloured by the *fewest* cameras that see any voxel of that column
@@ -615,8 +684,12 @@ def coverage_map(coverage, origin_mm, voxel_mm, band_mm: float = 400.0, *, camer
     for slot, (b, k0) in enumerate(order):
         r, c = divmod(slot, columns)
         k1 = min(nz, k0 + layers)
-        panel = Panel(f"band {b}", (0, 1), (margin_l + c * (wx + gap_x), margin_t + r * (wy + gap_y), wx, wy),
-                      ((lo[0], hi[0]), (lo[1], hi[1])))
+        panel = Panel(
+            f"band {b}",
+            (0, 1),
+            (margin_l + c * (wx + gap_x), margin_t + r * (wy + gap_y), wx, wy),
+            ((lo[0], hi[0]), (lo[1], hi[1])),
+        )
         panels[panel.name] = panel
         part = cov[:, :, k0:k1]
         worst = np.minimum(part.min(axis=2), 3)
@@ -630,13 +703,22 @@ def coverage_map(coverage, origin_mm, voxel_mm, band_mm: float = 400.0, *, camer
         _text(img, f"<2 cameras {100 * below:.1f} %, none {100 * blind:.1f} %", (left + 20, top - 9), 0.42)
         if outline_mm is not None:
             (ox0, oy0), (ox1, oy1) = np.asarray(outline_mm, float).reshape(2, -1)[:, :2]
-            _box_outline(img, panel, Box(np.array([(ox0 + ox1) / 2, (oy0 + oy1) / 2, 0.0]),
-                                         np.array([ox1 - ox0, oy1 - oy0, 1.0]), 0.0), COLOURS["truth"], dashed=True)
+            _box_outline(
+                img,
+                panel,
+                Box(np.array([(ox0 + ox1) / 2, (oy0 + oy1) / 2, 0.0]), np.array([ox1 - ox0, oy1 - oy0, 1.0]), 0.0),
+                COLOURS["truth"],
+                dashed=True,
+            )
         _cameras_on_top(img, panel, cameras)
     y = height - legend_h + 18
     x = margin_l
-    for key, label in (("cov0", "no camera (blind)"), ("cov1", "one camera only"), ("cov2", "two cameras"),
-                       ("cov3", "three or more")):
+    for key, label in (
+        ("cov0", "no camera (blind)"),
+        ("cov1", "one camera only"),
+        ("cov2", "two cameras"),
+        ("cov3", "three or more"),
+    ):
         cv2.rectangle(img, (x, y - 11), (x + 12, y + 1), COLOURS[key], -1)
         _text(img, label, (x + 18, y), 0.45)
         x += 40 + cv2.getTextSize(label, _FONT, 0.45, 1)[0][0]
@@ -644,8 +726,12 @@ def coverage_map(coverage, origin_mm, voxel_mm, band_mm: float = 400.0, *, camer
     if outline_mm is not None:
         note += "; dashed: the outline given"
     _text(img, _fit(note, width - margin_l - 10, 0.4), (margin_l, y + 22), 0.4)
-    _text(img, _fit(title or f"camera coverage of the guarded volume, {voxel:g} mm voxels", width - 20, 0.55),
-          (10, 24), 0.55)
+    _text(
+        img,
+        _fit(title or f"camera coverage of the guarded volume, {voxel:g} mm voxels", width - 20, 0.55),
+        (10, 24),
+        0.55,
+    )
     return Picture(img, panels)
 
 
@@ -672,16 +758,25 @@ def occupancy_summary(report, frame_seq: int = 0) -> Optional[dict]:
     clusters = []
     for c in report.clusters:
         box = c.box
-        clusters.append({"center_mm": [round(float(v), 1) for v in box.center_mm],
-                         "size_mm": [round(float(v), 1) for v in box.size_mm],
-                         "yaw_deg": round(float(box.yaw_deg), 2), "volume_mm3": float(c.volume_mm3),
-                         "counts": bool(getattr(c, "counts", True)), "seen": bool(getattr(c, "seen", True)),
-                         "touches_robot": bool(getattr(c, "touches_robot", False))})
-    return {"frame_seq": int(frame_seq), "shape": [int(v) for v in grid.shape],
-            "origin_mm": [float(v) for v in report.origin_mm], "voxel_mm": float(report.voxel_mm),
-            "voxels": {"free": int(n[FREE]), "occupied": int(n[OCCUPIED]), "robot": int(n[ROBOT]),
-                       "blind": int(n[BLIND])},
-            "clusters": clusters}
+        clusters.append(
+            {
+                "center_mm": [round(float(v), 1) for v in box.center_mm],
+                "size_mm": [round(float(v), 1) for v in box.size_mm],
+                "yaw_deg": round(float(box.yaw_deg), 2),
+                "volume_mm3": float(c.volume_mm3),
+                "counts": bool(getattr(c, "counts", True)),
+                "seen": bool(getattr(c, "seen", True)),
+                "touches_robot": bool(getattr(c, "touches_robot", False)),
+            }
+        )
+    return {
+        "frame_seq": int(frame_seq),
+        "shape": [int(v) for v in grid.shape],
+        "origin_mm": [float(v) for v in report.origin_mm],
+        "voxel_mm": float(report.voxel_mm),
+        "voxels": {"free": int(n[FREE]), "occupied": int(n[OCCUPIED]), "robot": int(n[ROBOT]), "blind": int(n[BLIND])},
+        "clusters": clusters,
+    }
 
 
 def occupancy_png(report, cameras=None, title: str = "") -> Optional[bytes]:
@@ -692,10 +787,17 @@ def occupancy_png(report, cameras=None, title: str = "") -> Optional[bytes]:
     if report is None:
         return None
     clusters = list(report.clusters)
-    picture = occupancy_views(report.grid, report.origin_mm, report.voxel_mm, [c.box for c in clusters],
-                              evidence=getattr(report, "evidence", None),
-                              counts=[bool(getattr(c, "counts", True)) for c in clusters], cameras=cameras,
-                              title=title, px_per_mm=None)
+    picture = occupancy_views(
+        report.grid,
+        report.origin_mm,
+        report.voxel_mm,
+        [c.box for c in clusters],
+        evidence=getattr(report, "evidence", None),
+        counts=[bool(getattr(c, "counts", True)) for c in clusters],
+        cameras=cameras,
+        title=title,
+        px_per_mm=None,
+    )
     return encode_png(picture.image)
 
 
@@ -724,13 +826,21 @@ def coverage_summary(occupancy, band_mm: float = 400.0) -> Optional[dict]:
         layers = max(1, int(round(band_mm / voxel)))
         bands = []
         for k0 in range(0, cov.shape[2], layers):
-            part = cov[:, :, k0:k0 + layers]
-            bands.append({"z_min_mm": z0 + k0 * voxel, "z_max_mm": z0 + min(cov.shape[2], k0 + layers) * voxel,
-                          "below_two": round(float(np.count_nonzero(part < 2)) / part.size, 4),
-                          "blind": round(float(np.count_nonzero(part == 0)) / part.size, 4)})
-        cache[key] = {"below_two": round(float(np.count_nonzero(cov < 2)) / cov.size, 4),
-                                "blind": round(float(np.count_nonzero(cov == 0)) / cov.size, 4),
-                                "n_cameras": int(getattr(occupancy, "n_cameras", 0)), "bands": bands}
+            part = cov[:, :, k0 : k0 + layers]
+            bands.append(
+                {
+                    "z_min_mm": z0 + k0 * voxel,
+                    "z_max_mm": z0 + min(cov.shape[2], k0 + layers) * voxel,
+                    "below_two": round(float(np.count_nonzero(part < 2)) / part.size, 4),
+                    "blind": round(float(np.count_nonzero(part == 0)) / part.size, 4),
+                }
+            )
+        cache[key] = {
+            "below_two": round(float(np.count_nonzero(cov < 2)) / cov.size, 4),
+            "blind": round(float(np.count_nonzero(cov == 0)) / cov.size, 4),
+            "n_cameras": int(getattr(occupancy, "n_cameras", 0)),
+            "bands": bands,
+        }
     return cache[key]
 
 
@@ -742,8 +852,14 @@ def coverage_png(occupancy, cameras=None, band_mm: float = 400.0) -> Optional[by
     key = ("png", float(band_mm))
     if key not in cache:
         s = coverage_summary(occupancy, band_mm)
-        picture = coverage_map(occupancy.coverage, occupancy.origin_mm, occupancy.voxel_mm, band_mm, cameras=cameras,
-                               title=f"camera coverage of the guarded volume: {100 * s['below_two']:.1f} % seen by "
-                                     f"fewer than two cameras, {100 * s['blind']:.1f} % by none")
+        picture = coverage_map(
+            occupancy.coverage,
+            occupancy.origin_mm,
+            occupancy.voxel_mm,
+            band_mm,
+            cameras=cameras,
+            title=f"camera coverage of the guarded volume: {100 * s['below_two']:.1f} % seen by "
+            f"fewer than two cameras, {100 * s['blind']:.1f} % by none",
+        )
         cache[key] = encode_png(picture.image)
     return cache[key]

@@ -23,11 +23,26 @@ import numpy as np
 from ..box import Box
 from ..geometry import fundamental_matrix
 
-__all__ = ["draw_box", "draw_corners", "draw_epipolar", "draw_marks", "draw_reconstruction", "draw_view",
-           "draw_views", "encode_jpeg", "plot_reconstruction_3d"]
+__all__ = [
+    "draw_box",
+    "draw_corners",
+    "draw_epipolar",
+    "draw_marks",
+    "draw_reconstruction",
+    "draw_view",
+    "draw_views",
+    "encode_jpeg",
+    "plot_reconstruction_3d",
+]
 
-GREEN, RED, YELLOW, CYAN, MAGENTA, WHITE = (60, 220, 60), (40, 40, 255), (0, 230, 255), (255, 200, 0), (200, 60, 200), \
-    (255, 255, 255)
+GREEN, RED, YELLOW, CYAN, MAGENTA, WHITE = (
+    (60, 220, 60),
+    (40, 40, 255),
+    (0, 230, 255),
+    (255, 200, 0),
+    (200, 60, 200),
+    (255, 255, 255),
+)
 _SHIFT = 2  # sub-pixel bits of the drawing calls
 _SCALE = 1 << _SHIFT
 
@@ -37,14 +52,22 @@ def _polyline(img, pts, colour, closed: bool = False, thickness: int = 1) -> Non
     pts = np.asarray(pts, float).reshape(-1, 2)
     pts = pts[np.all(np.isfinite(pts), axis=1)]
     if len(pts) >= 2:
-        cv2.polylines(img, [np.round(pts * _SCALE).astype(np.int32)], closed, colour, thickness, cv2.LINE_AA,
-                      shift=_SHIFT)
+        cv2.polylines(
+            img, [np.round(pts * _SCALE).astype(np.int32)], closed, colour, thickness, cv2.LINE_AA, shift=_SHIFT
+        )
 
 
 def _circle(img, p, radius_px: float, colour, thickness: int = 1) -> None:
     if np.all(np.isfinite(p)):
-        cv2.circle(img, (int(round(p[0] * _SCALE)), int(round(p[1] * _SCALE))), int(round(radius_px * _SCALE)),
-                   colour, thickness, cv2.LINE_AA, shift=_SHIFT)
+        cv2.circle(
+            img,
+            (int(round(p[0] * _SCALE)), int(round(p[1] * _SCALE))),
+            int(round(radius_px * _SCALE)),
+            colour,
+            thickness,
+            cv2.LINE_AA,
+            shift=_SHIFT,
+        )
 
 
 def draw_box(img, camera, box: Box, colour=GREEN, thickness: int = 1) -> None:
@@ -88,9 +111,20 @@ def draw_marks(img, pixels, colour=RED, radius_px: float = 4.0) -> None:
     draw_corners(img, pixels, colour, radius_px)
 
 
-def draw_view(image, cameras, index: int, watch=None, reconstruction=None, box: Optional[Box] = None,
-              erase_mask: Optional[np.ndarray] = None, label: str = "", *, corners_per_view=None, triplets=None,
-              pixels=None) -> np.ndarray:
+def draw_view(
+    image,
+    cameras,
+    index: int,
+    watch=None,
+    reconstruction=None,
+    box: Optional[Box] = None,
+    erase_mask: Optional[np.ndarray] = None,
+    label: str = "",
+    *,
+    corners_per_view=None,
+    triplets=None,
+    pixels=None,
+) -> np.ndarray:
     """A copy of view ``index`` with the pipeline's findings drawn on it.
 
     Parameters
@@ -127,8 +161,15 @@ def draw_view(image, cameras, index: int, watch=None, reconstruction=None, box: 
         draw_labels(img, getattr(view, "labels", None), unknown=False)
         occupancy = getattr(watch, "occupancy", None)
         if occupancy is not None:
-            draw_voxels_over(img, cam, occupancy.grid, occupancy.origin_mm, occupancy.voxel_mm, states=(OCCUPIED,),
-                             evidence=getattr(occupancy, "evidence", None))
+            draw_voxels_over(
+                img,
+                cam,
+                occupancy.grid,
+                occupancy.origin_mm,
+                occupancy.voxel_mm,
+                states=(OCCUPIED,),
+                evidence=getattr(occupancy, "evidence", None),
+            )
         for blob in view.blobs:
             _polyline(img, blob, YELLOW, closed=True)
         if view.top_face is not None:
@@ -154,23 +195,47 @@ def draw_view(image, cameras, index: int, watch=None, reconstruction=None, box: 
     return img
 
 
-def draw_views(frames, cameras, box: Optional[Box] = None, corners_per_view=None, watch=None, triplets=None,
-               label: str = "", pixels=None) -> np.ndarray:
+def draw_views(
+    frames,
+    cameras,
+    box: Optional[Box] = None,
+    corners_per_view=None,
+    watch=None,
+    triplets=None,
+    label: str = "",
+    pixels=None,
+) -> np.ndarray:
     """The views side by side (BGR) with :func:`draw_view`'s overlays; every argument after ``cameras`` is optional.
 
     ``pixels``: per view an (N, 2) array of extra marks, or None.
     """
     cams = list(cameras)
-    return np.hstack([draw_view(frame, cams, v, watch, None, box, None, label, corners_per_view=corners_per_view,
-                                triplets=triplets, pixels=None if pixels is None else pixels[v])
-                      for v, frame in enumerate(frames)])
+    return np.hstack(
+        [
+            draw_view(
+                frame,
+                cams,
+                v,
+                watch,
+                None,
+                box,
+                None,
+                label,
+                corners_per_view=corners_per_view,
+                triplets=triplets,
+                pixels=None if pixels is None else pixels[v],
+            )
+            for v, frame in enumerate(frames)
+        ]
+    )
 
 
 def draw_reconstruction(frames, rig, reconstruction, watch=None) -> np.ndarray:
     """:func:`draw_views` for a :class:`~assys.perception.Reconstruction`."""
     label = "box" if reconstruction.ok else f"no box: {reconstruction.reason[:60]}"
-    return draw_views(frames, rig.cameras, reconstruction.box, reconstruction.corners_per_view, watch,
-                      reconstruction.triplets, label)
+    return draw_views(
+        frames, rig.cameras, reconstruction.box, reconstruction.corners_per_view, watch, reconstruction.triplets, label
+    )
 
 
 def encode_jpeg(image: np.ndarray, quality: int = 80) -> bytes:
@@ -211,7 +276,9 @@ def plot_reconstruction_3d(reconstruction, rig, path, truth: Box | None = None) 
             for k, corner in enumerate(ref.top_corners()):
                 d = cam.center_world - corner
                 end = corner + 350.0 * d / np.linalg.norm(d)
-                ax.plot(*zip(corner, end), ls=":", color=colour, lw=0.8, label=f"towards {cam.name}" if k == 0 else None)
+                ax.plot(
+                    *zip(corner, end), ls=":", color=colour, lw=0.8, label=f"towards {cam.name}" if k == 0 else None
+                )
         mid = ref.center_mm
         span = max(ref.size_mm.max(), 200.0) * 0.9 + 150.0
     else:

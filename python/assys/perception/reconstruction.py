@@ -40,8 +40,14 @@ from ..box import Box
 from ..corners import detect_corners, obstacle_params
 from ..geometry import CameraRig, triangulate
 from ..matching import ViewMatcher
-from .box_fit import (BoxFit, BoxFitError, ImageRefinement, calibration_corner_covariance, fit_box_from_top_corners,
-                      refine_box_in_images)
+from .box_fit import (
+    BoxFit,
+    BoxFitError,
+    ImageRefinement,
+    calibration_corner_covariance,
+    fit_box_from_top_corners,
+    refine_box_in_images,
+)
 from .config import PerceptionConfig
 from .watching import FOREGROUND, OCCUPIED, ROBOT, ClusterReport, Watcher, WatchResult
 
@@ -166,8 +172,10 @@ class ObstacleDetector:
             if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8:
                 raise ValueError(f"{cam.name}: frame must be a uint8 image, got {getattr(frame, 'dtype', type(frame))}")
             if frame.shape[:2] != cam.image_size[::-1]:
-                raise ValueError(f"{cam.name}: frame is {frame.shape[1]}x{frame.shape[0]}, calibration is "
-                                 f"{cam.image_size[0]}x{cam.image_size[1]}")
+                raise ValueError(
+                    f"{cam.name}: frame is {frame.shape[1]}x{frame.shape[0]}, calibration is "
+                    f"{cam.image_size[0]}x{cam.image_size[1]}"
+                )
         return [f if f.ndim == 3 else cv2.cvtColor(f, cv2.COLOR_GRAY2BGR) for f in frames]
 
     def watch(self, frames, arm_segments=(), unknown_masks=None) -> WatchResult:
@@ -208,8 +216,9 @@ class ObstacleDetector:
         floor_shadows = self._floor_shadows(frames, watch) if self.config.floor_shadows else None
         result.timings_ms["shadows"] = (time.perf_counter() - t0) * 1e3
         for cluster in clusters:
-            attempt = self._reconstruct_cluster(frames, greys, watch, cluster, arm_segments, result.timings_ms,
-                                                floor_shadows)
+            attempt = self._reconstruct_cluster(
+                frames, greys, watch, cluster, arm_segments, result.timings_ms, floor_shadows
+            )
             result.attempts.append(attempt)
             result.obstacles.append(attempt.box)
             result.precise.append(attempt.precise)
@@ -232,8 +241,9 @@ class ObstacleDetector:
         b = cluster.box
         return Box(b.center_mm, b.size_mm, b.yaw_deg, uncertainty_mm=sigma)
 
-    def _reconstruct_cluster(self, frames, greys, watch: WatchResult, cluster: ClusterReport, arm_segments,
-                             timings: dict, floor_shadows=None) -> ObstacleAttempt:
+    def _reconstruct_cluster(
+        self, frames, greys, watch: WatchResult, cluster: ClusterReport, arm_segments, timings: dict, floor_shadows=None
+    ) -> ObstacleAttempt:
         cfg = self.config
         attempt = ObstacleAttempt(cluster, self._conservative(cluster), precise=False)
         t0 = time.perf_counter()
@@ -248,11 +258,11 @@ class ObstacleDetector:
                 x, y, w, h = roi
                 region = np.zeros((h, w), np.uint8)
                 cv2.fillConvexPoly(region, np.round(hull - [x, y]).astype(np.int32), 1)
-                fg = ((labels[y:y + h, x:x + w] == FOREGROUND) & (region > 0)).astype(np.uint8)
+                fg = ((labels[y : y + h, x : x + w] == FOREGROUND) & (region > 0)).astype(np.uint8)
                 distance, shadow = self._colour_distance(v, frame, labels, roi)
                 if distance is not None:
                     contrast = np.zeros_like(grey)
-                    contrast[y:y + h, x:x + w] = np.clip(distance * cfg.contrast_gain, 0, 255).astype(np.uint8)
+                    contrast[y : y + h, x : x + w] = np.clip(distance * cfg.contrast_gain, 0, 255).astype(np.uint8)
                 # The change detector's structure test grows a silhouette by up to its window
                 # (floor pixels next to the object are FOREGROUND). Next to pixels whose colour
                 # clearly differs, that rim is floor and is left out; FOREGROUND found by structure
@@ -262,14 +272,19 @@ class ObstacleDetector:
                     # FOREGROUND that is the floor, only darker (same chroma, same texture): a
                     # cast shadow the change detector was not sure of; no box need cover it.
                     if floor_shadows is not None and floor_shadows[v] is not None:
-                        shadow = shadow | floor_shadows[v][y:y + h, x:x + w]
+                        shadow = shadow | floor_shadows[v][y : y + h, x : x + w]
                     fg = (fg > 0) & ~shadow
                     colour = fg & (distance > cfg.colour_sure)
                     r = int(np.ceil(cfg.structure_rim_px))
-                    near = cv2.dilate(colour.astype(np.uint8), cv2.getStructuringElement(
-                        cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))) > 0
+                    near = (
+                        cv2.dilate(
+                            colour.astype(np.uint8),
+                            cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)),
+                        )
+                        > 0
+                    )
                     fg = (colour | ((fg > 0) & ~near)).astype(np.uint8)
-                sil[y:y + h, x:x + w] = fg
+                sil[y : y + h, x : x + w] = fg
             silhouettes.append(sil)
             attempt.silhouettes.append(sil)
             attempt.corners_per_view.append(self._corners(frame, grey, contrast, roi, sil))
@@ -277,8 +292,10 @@ class ObstacleDetector:
 
         counts = [len(c) for c in attempt.corners_per_view]
         if min(counts) == 0:
-            attempt.reason = (f"no corners on the obstacle in view(s) "
-                              f"{[self.rig.names[v] for v, n in enumerate(counts) if n == 0]}: conservative box")
+            attempt.reason = (
+                f"no corners on the obstacle in view(s) "
+                f"{[self.rig.names[v] for v, n in enumerate(counts) if n == 0]}: conservative box"
+            )
             return attempt
         t0 = time.perf_counter()
         index = self.matcher.match(attempt.corners_per_view)
@@ -311,8 +328,10 @@ class ObstacleDetector:
             for r in refusals:
                 counts_by_reason[r.split(":")[0]] = counts_by_reason.get(r.split(":")[0], 0) + 1
             summary = ", ".join(f"{n} x {k}" for k, n in counts_by_reason.items())
-            attempt.reason = (f"no rectangle explains the images ({len(refusals)} tried: {summary}; first: "
-                              f"{refusals[0] if refusals else 'none'}): conservative box")
+            attempt.reason = (
+                f"no rectangle explains the images ({len(refusals)} tried: {summary}; first: "
+                f"{refusals[0] if refusals else 'none'}): conservative box"
+            )
         timings["fit"] = timings.get("fit", 0.0) + (time.perf_counter() - t0) * 1e3
         return attempt
 
@@ -339,9 +358,9 @@ class ObstacleDetector:
         if background is None:
             return None, None
         x, y, w, h = roi
-        window = frame[y:y + h, x:x + w].astype(np.float32)
-        bg = background[y:y + h, x:x + w]
-        free = labels[y:y + h:2, x:x + w:2] == 0
+        window = frame[y : y + h, x : x + w].astype(np.float32)
+        bg = background[y : y + h, x : x + w]
+        free = labels[y : y + h : 2, x : x + w : 2] == 0
         gain = np.ones(3, np.float32)
         if np.count_nonzero(free) > 50:
             gain = np.median(window[::2, ::2][free] / np.maximum(bg[::2, ::2][free], 1.0), axis=0).astype(np.float32)
@@ -398,8 +417,11 @@ class ObstacleDetector:
                 if w == v:
                     continue
                 lab_w, k_w, alike_w = views[w]
-                uv = np.round(other.project(floor)).astype(np.int64, copy=False) if np.all(np.isfinite(floor)) else \
-                    np.full((len(xs), 2), -1, np.int64)
+                uv = (
+                    np.round(other.project(floor)).astype(np.int64, copy=False)
+                    if np.all(np.isfinite(floor))
+                    else np.full((len(xs), 2), -1, np.int64)
+                )
                 inside = (uv[:, 0] >= 0) & (uv[:, 0] < lab_w.shape[1]) & (uv[:, 1] >= 0) & (uv[:, 1] < lab_w.shape[0])
                 u, vv = np.clip(uv[:, 0], 0, lab_w.shape[1] - 1), np.clip(uv[:, 1], 0, lab_w.shape[0] - 1)
                 lw = lab_w[vv, u]
@@ -426,7 +448,7 @@ class ObstacleDetector:
         vf = cv2.boxFilter(f * f, -1, size) - mf * mf
         vb = cv2.boxFilter(b * b, -1, size) - mb * mb
         cov = cv2.boxFilter(f * b, -1, size) - mf * mb
-        textured = vb >= cfg.shadow_texture_grey ** 2
+        textured = vb >= cfg.shadow_texture_grey**2
         zncc = cov / np.sqrt(np.maximum(vf * vb, 1e-6))
         return (k >= 0.15) & (k <= 0.97) & chroma & textured & (zncc >= cfg.shadow_ncc)
 
@@ -446,7 +468,7 @@ class ObstacleDetector:
         if not len(corners):
             return corners
         margin = int(np.ceil(self.config.corner_blob_margin_px))
-        near = cv2.dilate(silhouette[y:y + h, x:x + w], np.ones((2 * margin + 1, 2 * margin + 1), np.uint8))
+        near = cv2.dilate(silhouette[y : y + h, x : x + w], np.ones((2 * margin + 1, 2 * margin + 1), np.uint8))
         ix = np.clip(np.round(corners[:, 0]).astype(int) - x, 0, w - 1)
         iy = np.clip(np.round(corners[:, 1]).astype(int) - y, 0, h - 1)
         return corners[near[iy, ix] > 0]
@@ -477,7 +499,10 @@ class ObstacleDetector:
         keep &= in_cluster
         on_arm = np.zeros(len(points), bool)
         for p0, p1, radius in arm_segments:
-            on_arm |= _point_segment_distance(points, np.asarray(p0, float), np.asarray(p1, float)) < radius + cfg.arm_margin_mm
+            on_arm |= (
+                _point_segment_distance(points, np.asarray(p0, float), np.asarray(p1, float))
+                < radius + cfg.arm_margin_mm
+            )
         gates["on_arm"] = keep & on_arm
         keep &= ~on_arm
         attempt.rejected = {k: int(v.sum()) for k, v in gates.items()}
@@ -498,8 +523,10 @@ class ObstacleDetector:
         points = attempt.points_world
         high = points[points[:, 2] >= cfg.min_height_mm] if len(points) else np.zeros((0, 3))
         if not len(high):
-            raise BoxFitError(f"too few top-face corners: none of {len(points)} matched corners lies "
-                              f"{cfg.min_height_mm:.0f} mm above the floor")
+            raise BoxFitError(
+                f"too few top-face corners: none of {len(points)} matched corners lies "
+                f"{cfg.min_height_mm:.0f} mm above the floor"
+            )
         levels = []
         for z in np.sort(high[:, 2])[::-1]:
             if all(abs(z - q) > cfg.plane_tolerance_mm for q in levels):
@@ -519,7 +546,7 @@ class ObstacleDetector:
             candidates = np.array(candidates)
             hull = cv2.convexHull(candidates[:, :2].astype(np.float32), returnPoints=False).ravel()
             order = list(hull) + [i for i in range(len(candidates)) if i not in set(hull)]
-            groups = [order[:min(len(hull), 8)], order[:10]]
+            groups = [order[: min(len(hull), 8)], order[:10]]
             seen = set()
             for group in groups:
                 for size in (4, 3):
@@ -557,7 +584,9 @@ class ObstacleDetector:
                 s = (height_mm - c[2]) / rays[:, 2]
             pts = c + s[:, None] * rays
             per_view.append(pts[np.isfinite(s) & (s > 0)])
-        radius = [self.config.refine_search_px * (cam.center_world[2] - height_mm) / cam.K[0, 0] for cam in self.rig.cameras]
+        radius = [
+            self.config.refine_search_px * (cam.center_world[2] - height_mm) / cam.K[0, 0] for cam in self.rig.cameras
+        ]
         found = []
         for i in range(len(per_view)):
             for p in per_view[i]:
@@ -581,21 +610,29 @@ class ObstacleDetector:
         cfg = self.config
         refinement = refine_box_in_images(fit.box, self.rig.cameras, attempt.corners_per_view, cfg.refine_search_px)
         if refinement is None:
-            raise _Refused(f"too few corners: fewer than 5 image observations near the rectangle's corners")
+            raise _Refused("too few corners: fewer than 5 image observations near the rectangle's corners")
         if refinement.residual_px > cfg.max_refine_residual_px:
-            raise _Refused(f"inconsistent: reprojects {refinement.residual_px:.2f} px RMS from its corners "
-                           f"(limit {cfg.max_refine_residual_px})")
+            raise _Refused(
+                f"inconsistent: reprojects {refinement.residual_px:.2f} px RMS from its corners "
+                f"(limit {cfg.max_refine_residual_px})"
+            )
         box = refinement.box
         shift = float(np.max(np.linalg.norm(_matched_top(box, fit.box) - fit.box.top_corners(), axis=1)))
         if shift > cfg.max_refine_shift_mm:
-            raise _Refused(f"inconsistent: the image refinement moved a corner {shift:.0f} mm from the "
-                           f"triangulated rectangle (limit {cfg.max_refine_shift_mm:.0f})")
+            raise _Refused(
+                f"inconsistent: the image refinement moved a corner {shift:.0f} mm from the "
+                f"triangulated rectangle (limit {cfg.max_refine_shift_mm:.0f})"
+            )
         # The top is at least as high as its triangulated corners say: the refinement may pull
         # the height down (corners of tape ends or side faces near the predicted ones), and a
         # box too low is the unsafe error.
         height = max(float(box.size_mm[2]), float(np.mean(fit.top_corners[:, 2])))
-        box = Box(np.array([box.center_mm[0], box.center_mm[1], height / 2.0]),
-                  np.array([box.size_mm[0], box.size_mm[1], height]), box.yaw_deg, box.uncertainty_mm)
+        box = Box(
+            np.array([box.center_mm[0], box.center_mm[1], height / 2.0]),
+            np.array([box.size_mm[0], box.size_mm[1], height]),
+            box.yaw_deg,
+            box.uncertainty_mm,
+        )
         empty = self._outside_occupied(box, watch.occupancy)
         if empty:
             raise _Refused(f"outside the occupied volume: {empty} voxels inside the box are free")
@@ -605,7 +642,7 @@ class ObstacleDetector:
             raise _Refused(f"does not cover the silhouette: {', '.join(bad)} of foreground left outside")
         calib = calibration_corner_covariance(refinement, self.rig.cameras, cfg.calib_shift_mm, cfg.calib_angle_deg)
         total = calib + (refinement.corner_cov_mm2 if refinement.corner_cov_mm2 is not None else 0.0)
-        sigma = float(np.sqrt(max(np.trace(total[3 * k:3 * k + 3, 3 * k:3 * k + 3]) for k in range(4))))
+        sigma = float(np.sqrt(max(np.trace(total[3 * k : 3 * k + 3, 3 * k : 3 * k + 3]) for k in range(4))))
         if not np.isfinite(sigma):
             raise _Refused("uncertainty: the calibration propagation is degenerate")
         return Box(box.center_mm, box.size_mm, box.yaw_deg, uncertainty_mm=sigma), refinement, uncovered
@@ -637,7 +674,7 @@ class ObstacleDetector:
         tol = int(np.ceil(self.config.cover_tolerance_px))
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * tol + 1, 2 * tol + 1))
         out = []
-        for v, (cam, sil) in enumerate(zip(self.rig.cameras, silhouettes)):
+        for _v, (cam, sil) in enumerate(zip(self.rig.cameras, silhouettes)):
             px = cam.project(box.corners())
             if not np.all(np.isfinite(px)) or not cv2.countNonZero(sil):
                 out.append(0)
@@ -648,8 +685,9 @@ class ObstacleDetector:
             y1 = min(sil.shape[0], max(sy + sh, int(px[:, 1].max()) + 1) + tol + 3)
             s = sil[y0:y1, x0:x1]
             hull = np.zeros_like(s)
-            cv2.fillConvexPoly(hull, np.round(cv2.convexHull(px.astype(np.float32)).reshape(-1, 2) - [x0, y0])
-                               .astype(np.int32), 1)
+            cv2.fillConvexPoly(
+                hull, np.round(cv2.convexHull(px.astype(np.float32)).reshape(-1, 2) - [x0, y0]).astype(np.int32), 1
+            )
             grown = cv2.dilate(hull, kernel)
             n, comp = cv2.connectedComponents(s, connectivity=8)
             touching = np.unique(comp[(grown > 0) & (s > 0)])

@@ -49,8 +49,22 @@ from ..box import Box
 from .arm_mask import capsule_mask
 from .config import PerceptionConfig
 
-__all__ = ["ClusterReport", "OccupancyReport", "ViewWatch", "WatchResult", "Watcher", "square_ratio",
-           "BACKGROUND", "FOREGROUND", "SHADOW", "UNKNOWN", "FREE", "OCCUPIED", "ROBOT", "BLIND"]
+__all__ = [
+    "ClusterReport",
+    "OccupancyReport",
+    "ViewWatch",
+    "WatchResult",
+    "Watcher",
+    "square_ratio",
+    "BACKGROUND",
+    "FOREGROUND",
+    "SHADOW",
+    "UNKNOWN",
+    "FREE",
+    "OCCUPIED",
+    "ROBOT",
+    "BLIND",
+]
 
 # Pixel labels (docs: INTERFACES, assys.perception.change) and voxel states (assys.Occupancy).
 BACKGROUND, FOREGROUND, SHADOW, UNKNOWN = 0, 1, 2, 3
@@ -88,7 +102,7 @@ class ViewWatch:
     foreground_px: int = 0
     shadow_px: int = 0
     unknown_px: int = 0
-    present: bool = False       # something counted in the volume and this view sees foreground
+    present: bool = False  # something counted in the volume and this view sees foreground
 
 
 @dataclass
@@ -142,11 +156,11 @@ class OccupancyReport:
 class WatchResult:
     """The verdict on one synchronised set of frames."""
 
-    ready: bool                 # False while the background model is still being learnt
-    present: bool               # a cluster counts as an obstacle
-    moving: bool                # something present moved since the previous set
-    quiet_frames: int           # consecutive sets with an obstacle and no motion
-    still: bool                 # quiet_frames >= config.still_frames
+    ready: bool  # False while the background model is still being learnt
+    present: bool  # a cluster counts as an obstacle
+    moving: bool  # something present moved since the previous set
+    quiet_frames: int  # consecutive sets with an obstacle and no motion
+    still: bool  # quiet_frames >= config.still_frames
     views: list
     time_ms: float
     occupancy: OccupancyReport | None = None
@@ -194,13 +208,18 @@ class Watcher:
         change_kwargs = {"learn_frames": config.background_frames}
         change_kwargs.update(config.change)
         change_config = ChangeConfig(**change_kwargs)
-        self._detectors = [ChangeDetector((cam.image_size[1], cam.image_size[0]), change_config)
-                           for cam in self.cameras]
-        self.occupancy = Occupancy(self.cameras, min_mm=tuple(config.guarded_min_mm),
-                                   max_mm=tuple(config.guarded_max_mm), voxel_mm=config.voxel_mm,
-                                   margin_px=config.voxel_margin_px)
+        self._detectors = [
+            ChangeDetector((cam.image_size[1], cam.image_size[0]), change_config) for cam in self.cameras
+        ]
+        self.occupancy = Occupancy(
+            self.cameras,
+            min_mm=tuple(config.guarded_min_mm),
+            max_mm=tuple(config.guarded_max_mm),
+            voxel_mm=config.voxel_mm,
+            margin_px=config.voxel_margin_px,
+        )
         self._learnt = [0] * self.n_views
-        self._mean: list = [None] * self.n_views        # colour background for the contrast image
+        self._mean: list = [None] * self.n_views  # colour background for the contrast image
         self._previous: list = [None] * self.n_views
         self._quiet = 0
         self._sets = 0
@@ -230,11 +249,15 @@ class Watcher:
         out = []
         for cam, frame in zip(self.cameras, frames):
             if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8 or frame.ndim not in (2, 3):
-                raise ValueError(f"{cam.name}: frames must be uint8 HxW or HxWx3 images, got "
-                                 f"{getattr(frame, 'dtype', type(frame))} {getattr(frame, 'shape', '')}")
+                raise ValueError(
+                    f"{cam.name}: frames must be uint8 HxW or HxWx3 images, got "
+                    f"{getattr(frame, 'dtype', type(frame))} {getattr(frame, 'shape', '')}"
+                )
             if frame.shape[:2] != cam.image_size[::-1]:
-                raise ValueError(f"{cam.name}: frame is {frame.shape[1]}x{frame.shape[0]}, calibration is "
-                                 f"{cam.image_size[0]}x{cam.image_size[1]}")
+                raise ValueError(
+                    f"{cam.name}: frame is {frame.shape[1]}x{frame.shape[0]}, calibration is "
+                    f"{cam.image_size[0]}x{cam.image_size[1]}"
+                )
             out.append(frame if frame.ndim == 3 else cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR))
         return out
 
@@ -243,8 +266,11 @@ class Watcher:
         out = []
         for v, cam in enumerate(self.cameras):
             w, h = cam.image_size
-            m = capsule_mask(cam, arm_segments, self.config.arm_mask_margin_px) if len(arm_segments) else \
-                np.zeros((h, w), np.uint8)
+            m = (
+                capsule_mask(cam, arm_segments, self.config.arm_mask_margin_px)
+                if len(arm_segments)
+                else np.zeros((h, w), np.uint8)
+            )
             if extra_masks is not None and extra_masks[v] is not None:
                 extra = np.asarray(extra_masks[v])
                 if extra.shape != (h, w):
@@ -276,11 +302,13 @@ class Watcher:
                     self._detectors[v].learn(frame)
                     self._learnt[v] += 1
                     acc = frame.astype(np.float32)
-                    self._mean[v] = acc if self._mean[v] is None else \
-                        self._mean[v] + (acc - self._mean[v]) / self._learnt[v]
+                    self._mean[v] = (
+                        acc if self._mean[v] is None else self._mean[v] + (acc - self._mean[v]) / self._learnt[v]
+                    )
                 self._previous[v] = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-            return WatchResult(False, False, False, 0, False, [ViewWatch() for _ in frames],
-                               (time.perf_counter() - t0) * 1e3)
+            return WatchResult(
+                False, False, False, 0, False, [ViewWatch() for _ in frames], (time.perf_counter() - t0) * 1e3
+            )
         t = time.perf_counter()
         masks = self.unknown_masks(arm_segments, unknown_masks)
         timings["arm_masks"] = (time.perf_counter() - t) * 1e3
@@ -321,15 +349,27 @@ class Watcher:
             self._quiet = 0
         total = (time.perf_counter() - t0) * 1e3
         timings["total"] = total
-        return WatchResult(True, present, present and any_motion, self._quiet,
-                           present and self._quiet >= cfg.still_frames, views, total, report, timings)
+        return WatchResult(
+            True,
+            present,
+            present and any_motion,
+            self._quiet,
+            present and self._quiet >= cfg.still_frames,
+            views,
+            total,
+            report,
+            timings,
+        )
 
     def _view(self, v: int, frame: np.ndarray, labels: np.ndarray, present: bool) -> ViewWatch:
         cfg = self.config
         fg = (labels == FOREGROUND).astype(np.uint8)
-        view = ViewWatch(labels=labels, foreground_px=int(cv2.countNonZero(fg)),
-                         shadow_px=int(np.count_nonzero(labels == SHADOW)),
-                         unknown_px=int(np.count_nonzero(labels == UNKNOWN)))
+        view = ViewWatch(
+            labels=labels,
+            foreground_px=int(cv2.countNonZero(fg)),
+            shadow_px=int(np.count_nonzero(labels == SHADOW)),
+            unknown_px=int(np.count_nonzero(labels == UNKNOWN)),
+        )
         grey = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
         if view.foreground_px:
             opened = cv2.morphologyEx(fg, cv2.MORPH_OPEN, self._kernel)
@@ -360,7 +400,7 @@ class Watcher:
         grid, evidence = np.asarray(occ.grid), np.asarray(occ.evidence)
         voxel = float(self.occupancy.voxel_mm)
         origin = np.asarray(self.occupancy.origin_mm, float)
-        need = cfg.min_cluster_volume_mm3 / voxel ** 3
+        need = cfg.min_cluster_volume_mm3 / voxel**3
         # A voxel counts when at least min(min_evidence_views, coverage) cameras see FOREGROUND
         # at its centre: a disc that merely touches a stray foreground pixel in every view (jitter
         # on a painted line, JPEG) is occupied for safety, but is no evidence of an object.
@@ -401,13 +441,26 @@ class Watcher:
                     counted = int(np.count_nonzero(_segments_distance(centres, capsules) > voxel))
                 else:
                     counted = 0
-                why = (f"touches the arm: voxels seen as foreground by >= {cfg.min_evidence_views} cameras "
-                       f"beyond the padding + one voxel")
+                why = (
+                    f"touches the arm: voxels seen as foreground by >= {cfg.min_evidence_views} cameras "
+                    f"beyond the padding + one voxel"
+                )
             counts = counted >= need
             verdict = "obstacle" if counts else "ignored"
-            clusters.append(ClusterReport(c.box, float(c.volume_mm3), int(c.voxel_count), counted, bool(c.seen),
-                                          bool(c.touches_robot), counts,
-                                          f"{verdict}: {counted} counted voxels (need {need:.0f}); {why}", lo, hi))
+            clusters.append(
+                ClusterReport(
+                    c.box,
+                    float(c.volume_mm3),
+                    int(c.voxel_count),
+                    counted,
+                    bool(c.seen),
+                    bool(c.touches_robot),
+                    counts,
+                    f"{verdict}: {counted} counted voxels (need {need:.0f}); {why}",
+                    lo,
+                    hi,
+                )
+            )
         clusters.sort(key=lambda c: (not c.counts, -c.volume_mm3))
         return OccupancyReport(grid, evidence, origin, voxel, clusters, dict(getattr(occ, "timings_ms", {}) or {}))
 
@@ -432,7 +485,7 @@ def label_components(mask: np.ndarray):
     links = []
     for dx in (0, 1, 2):
         for dy in (0, 1, 2):
-            lower = padded[dx:dx + nx, dy:dy + ny, :-1]
+            lower = padded[dx : dx + nx, dy : dy + ny, :-1]
             upper = labels[:, :, 1:]
             m = (lower > 0) & (upper > 0)
             if m.any():

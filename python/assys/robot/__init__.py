@@ -8,9 +8,25 @@ sources. The virtual controller that serves both protocols on loopback is a fixt
 """
 
 from .assys_link import AssysLink
-from .kinematics import ARC_MATE_100IB_LIMITS, DEFAULT_TOOL_POSE, ArmKinematics, JointLimits, UnreachableError, link_segments
-from .link import (CommandRejectedError, EventKind, LinkLostError, RobotEvent, RobotFaultError, RobotLink,
-                   RobotLinkError, RobotState, RobotStatus)
+from .kinematics import (
+    ARC_MATE_100IB_LIMITS,
+    DEFAULT_TOOL_POSE,
+    ArmKinematics,
+    JointLimits,
+    UnreachableError,
+    link_segments,
+)
+from .link import (
+    CommandRejectedError,
+    EventKind,
+    LinkLostError,
+    RobotEvent,
+    RobotFaultError,
+    RobotLink,
+    RobotLinkError,
+    RobotState,
+    RobotStatus,
+)
 from .rmi import RmiLink
 
 __all__ = [

@@ -15,10 +15,30 @@ import time
 
 import numpy as np
 
-from .link import (CommandRejectedError, EventKind, LinkLostError, RobotEvent, RobotFaultError, RobotLinkError,
-                   RobotState, RobotStatus, validate_path)
-from .protocol import (MAX_LINE_BYTES, PROTOCOL_NAME, PROTOCOL_VERSION, ProtocolError, decode_pose, encode_pose,
-                       format_fixed, format_line, next_seq, parse_int, parse_line)
+from .link import (
+    CommandRejectedError,
+    EventKind,
+    LinkLostError,
+    RobotEvent,
+    RobotFaultError,
+    RobotLinkError,
+    RobotState,
+    RobotStatus,
+    validate_path,
+)
+from .protocol import (
+    MAX_LINE_BYTES,
+    PROTOCOL_NAME,
+    PROTOCOL_VERSION,
+    ProtocolError,
+    decode_pose,
+    encode_pose,
+    format_fixed,
+    format_line,
+    next_seq,
+    parse_int,
+    parse_line,
+)
 from .socket_link import SocketLink
 
 __all__ = ["AssysLink"]
@@ -55,8 +75,9 @@ class AssysLink(SocketLink):
     PROTOCOL = "assys"
     MAX_FRAME_BYTES = MAX_LINE_BYTES
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 6000, timeout_s: float = 2.0,
-                 heartbeat_s: float | None = None):
+    def __init__(
+        self, host: str = "127.0.0.1", port: int = 6000, timeout_s: float = 2.0, heartbeat_s: float | None = None
+    ):
         super().__init__(host, port, timeout_s, heartbeat_s, silence_limit_s=timeout_s)  # HELLO lowers the limit
         self._requested_heartbeat_s = self.heartbeat_s
         self.max_path_points = 0

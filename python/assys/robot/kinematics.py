@@ -36,12 +36,10 @@ __all__ = [
 # M-6iB description (metres there): J1 (0,0,0.450) z; J2 (0.150,0,0) y; J3 (0,0,0.600) -y;
 # J4 (0,0,0.100) -x; J5 (0.615,0,0) -y; J6 (0.100,0,0) -x.
 _JOINT_ORIGINS_MM = np.array(
-    [[0.0, 0.0, 450.0], [150.0, 0.0, 0.0], [0.0, 0.0, 600.0],
-     [0.0, 0.0, 100.0], [615.0, 0.0, 0.0], [100.0, 0.0, 0.0]]
+    [[0.0, 0.0, 450.0], [150.0, 0.0, 0.0], [0.0, 0.0, 600.0], [0.0, 0.0, 100.0], [615.0, 0.0, 0.0], [100.0, 0.0, 0.0]]
 )
 _JOINT_AXES = np.array(
-    [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0],
-     [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [-1.0, 0.0, 0.0]]
+    [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [-1.0, 0.0, 0.0]]
 )
 # link_6 -> flange: the FANUC faceplate frame has z out of the flange (link_6 +x).
 _LINK6_FROM_FLANGE = np.eye(4)
@@ -244,8 +242,10 @@ class ArmKinematics:
             index = int(np.argmin(cost))
             if np.isfinite(cost[index]):
                 return np.take_along_axis(turns, pick[:, :, None], axis=2)[index, :, 0]
-        raise UnreachableError(f"pose {np.round(np.asarray(pose, float), 3).tolist()} is outside the reach "
-                               "or joint limits of the Arc Mate 100iB")
+        raise UnreachableError(
+            f"pose {np.round(np.asarray(pose, float), 3).tolist()} is outside the reach "
+            "or joint limits of the Arc Mate 100iB"
+        )
 
     def _base_solutions(self, pose) -> list:
         """Raw analytic solutions (up to 8) before joint limits, degrees."""
@@ -321,7 +321,7 @@ class ArmKinematics:
         forward = wrist[0] * c1 + wrist[1] * s1 - _SHOULDER_X_MM
         up = wrist[2] - _SHOULDER_Z_MM
         reach_sq = forward * forward + up * up
-        cos_elbow = (reach_sq - _UPPER_ARM_MM ** 2 - _FOREARM_MM ** 2) / (2.0 * _UPPER_ARM_MM * _FOREARM_MM)
+        cos_elbow = (reach_sq - _UPPER_ARM_MM**2 - _FOREARM_MM**2) / (2.0 * _UPPER_ARM_MM * _FOREARM_MM)
         if cos_elbow > 1.0 + 1e-12 or cos_elbow < -1.0 - 1e-12:
             return []
         elbow = float(np.arccos(np.clip(cos_elbow, -1.0, 1.0)))
@@ -358,8 +358,11 @@ class ArmKinematics:
         options = []
         for i in range(6):
             base = (joints[i] + 180.0) % 360.0 - 180.0
-            candidates = [base + turn for turn in (-720.0, -360.0, 0.0, 360.0, 720.0)
-                          if lower[i] - 1e-9 <= base + turn <= upper[i] + 1e-9]
+            candidates = [
+                base + turn
+                for turn in (-720.0, -360.0, 0.0, 360.0, 720.0)
+                if lower[i] - 1e-9 <= base + turn <= upper[i] + 1e-9
+            ]
             if not candidates:
                 return []
             options.append(candidates)
@@ -388,8 +391,15 @@ class ArmKinematics:
         flange = frames[6][:3, 3]
         tcp = (frames[6] @ self.flange_from_tool)[:3, 3]
         # Radii are generous envelopes of the castings (mm), not CAD values.
-        chain = [(base, j1, 160.0), (j1, j2, 110.0), (j2, j3, 90.0), (j3, j4, 80.0),
-                 (j4, j5, 70.0), (j5, flange, 55.0), (flange, tcp, 25.0)]
+        chain = [
+            (base, j1, 160.0),
+            (j1, j2, 110.0),
+            (j2, j3, 90.0),
+            (j3, j4, 80.0),
+            (j4, j5, 70.0),
+            (j5, flange, 55.0),
+            (flange, tcp, 25.0),
+        ]
         return [(p0.copy(), p1.copy(), radius) for p0, p1, radius in chain]
 
 

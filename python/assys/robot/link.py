@@ -37,22 +37,22 @@ __all__ = [
 class RobotState(str, enum.Enum):
     """What the controller is doing."""
 
-    IDLE = "IDLE"            # standing, no program running (start-up)
-    REGULAR = "REGULAR"      # running the regular cyclic program
-    HOLDING = "HOLDING"      # decelerating after a hold
-    HELD = "HELD"            # stopped by a hold (or a fault); waits for a path or a resume
-    PATH = "PATH"            # following an alternative path
-    DONE = "DONE"            # at the end of the alternative path, standing
+    IDLE = "IDLE"  # standing, no program running (start-up)
+    REGULAR = "REGULAR"  # running the regular cyclic program
+    HOLDING = "HOLDING"  # decelerating after a hold
+    HELD = "HELD"  # stopped by a hold (or a fault); waits for a path or a resume
+    PATH = "PATH"  # following an alternative path
+    DONE = "DONE"  # at the end of the alternative path, standing
     DISCONNECTED = "DISCONNECTED"  # PC side: no live link
 
 
 class EventKind(str, enum.Enum):
     """Events a link reports asynchronously."""
 
-    HELD = "HELD"                  # the robot came to a stop after a hold
+    HELD = "HELD"  # the robot came to a stop after a hold
     WAYPOINT_REACHED = "WAYPOINT"  # an alternative-path point was passed (index is 1-based)
-    PATH_DONE = "PATH_DONE"        # the last path point was reached
-    FAULT = "FAULT"                # link lost, controller fault, protocol violation
+    PATH_DONE = "PATH_DONE"  # the last path point was reached
+    FAULT = "FAULT"  # link lost, controller fault, protocol violation
 
 
 @dataclass(frozen=True)

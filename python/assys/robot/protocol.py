@@ -55,13 +55,13 @@ MAX_FIXED = 2_000_000_000
 
 # verb -> (min fields, max fields) for requests PC -> controller
 REQUEST_VERBS = {
-    "HELLO": (2, 2),   # HELLO ASSYS <version>
+    "HELLO": (2, 2),  # HELLO ASSYS <version>
     "PING": (0, 0),
     "POSE": (0, 0),
     "STATUS": (0, 0),
     "HOLD": (0, 0),
-    "PATH": (2, 2),    # PATH <count> <speed>
-    "PT": (7, 7),      # PT <index> x y z w p r
+    "PATH": (2, 2),  # PATH <count> <speed>
+    "PT": (7, 7),  # PT <index> x y z w p r
     "RESUME": (0, 0),
     "BYE": (0, 0),
 }
@@ -293,8 +293,9 @@ def parse_request(message: Message) -> tuple:
         if verb == "HELLO":
             version = parse_int(fields[1], 0, 9999, "version")
             if fields[0] != PROTOCOL_NAME or version != PROTOCOL_VERSION:
-                raise ProtocolError("VERSION", f"controller speaks {PROTOCOL_NAME} {PROTOCOL_VERSION}, "
-                                    f"got {fields[0][:10]} {version}")
+                raise ProtocolError(
+                    "VERSION", f"controller speaks {PROTOCOL_NAME} {PROTOCOL_VERSION}, got {fields[0][:10]} {version}"
+                )
             return (fields[0], version)
         if verb == "PATH":
             return (parse_int(fields[0], 1, 9999, "point count"), parse_fixed(fields[1], "speed"))

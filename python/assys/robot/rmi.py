@@ -19,11 +19,31 @@ import time
 
 import numpy as np
 
-from .link import (CommandRejectedError, EventKind, LinkLostError, RobotEvent, RobotFaultError, RobotLinkError,
-                   RobotState, RobotStatus, validate_path)
+from .link import (
+    CommandRejectedError,
+    EventKind,
+    LinkLostError,
+    RobotEvent,
+    RobotFaultError,
+    RobotLinkError,
+    RobotState,
+    RobotStatus,
+    validate_path,
+)
 from .protocol import LineFramer, ProtocolError
-from .rmi_protocol import (RMI_CONNECT_PORT, RMI_MAX_OUTSTANDING, RMI_MAX_PACKET_BYTES, RmiProtocolError, decode_packet,
-                           encode_packet, is_int, packet_kind, pose_from_position, position_from_pose, rmi_error_name)
+from .rmi_protocol import (
+    RMI_CONNECT_PORT,
+    RMI_MAX_OUTSTANDING,
+    RMI_MAX_PACKET_BYTES,
+    RmiProtocolError,
+    decode_packet,
+    encode_packet,
+    is_int,
+    packet_kind,
+    pose_from_position,
+    position_from_pose,
+    rmi_error_name,
+)
 from .socket_link import SocketLink
 
 __all__ = ["RmiLink"]
@@ -70,11 +90,25 @@ class RmiLink(SocketLink):
     MAX_FRAME_BYTES = RMI_MAX_PACKET_BYTES
     RECV_BYTES = 65536
 
-    def __init__(self, host: str = "127.0.0.1", port: int = RMI_CONNECT_PORT, regular_program=None,
-                 regular_speed_mm_s: float = 250.0, timeout_s: float = 2.0, heartbeat_s: float = 0.1,
-                 uframe: int = 0, utool: int = 1, silence_timeout_s: float | None = None):
-        super().__init__(host, port, timeout_s, heartbeat_s,
-                         silence_limit_s=timeout_s if silence_timeout_s is None else silence_timeout_s)
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int = RMI_CONNECT_PORT,
+        regular_program=None,
+        regular_speed_mm_s: float = 250.0,
+        timeout_s: float = 2.0,
+        heartbeat_s: float = 0.1,
+        uframe: int = 0,
+        utool: int = 1,
+        silence_timeout_s: float | None = None,
+    ):
+        super().__init__(
+            host,
+            port,
+            timeout_s,
+            heartbeat_s,
+            silence_limit_s=timeout_s if silence_timeout_s is None else silence_timeout_s,
+        )
         self.uframe, self.utool = int(uframe), int(utool)
         self.regular_program = None if regular_program is None else validate_path(regular_program, regular_speed_mm_s)
         self.regular_speed_mm_s = float(regular_speed_mm_s)
@@ -82,15 +116,15 @@ class RmiLink(SocketLink):
         self._replies: dict = {}
         self._waiting: set = set()
         self._next_seq = 1
-        self._outstanding: dict = {}   # SequenceID -> ("path", index) | ("regular", k)
-        self._feed: list = []          # instructions not yet sent: (kind, index, pose, speed, fine)
+        self._outstanding: dict = {}  # SequenceID -> ("path", index) | ("regular", k)
+        self._feed: list = []  # instructions not yet sent: (kind, index, pose, speed, fine)
         self._state = RobotState.DISCONNECTED
         self._path_length = 0
         self._path_index = 0
         self._fault = ""
         self._regular_next = 0
-        self._hold_lock = threading.Lock()   # one hold sequence at a time (user or fault)
-        self._fault_holding = False          # a fault hold is running or queued
+        self._hold_lock = threading.Lock()  # one hold sequence at a time (user or fault)
+        self._fault_holding = False  # a fault hold is running or queued
 
     # ------------------------------------------------------------ SocketLink hooks
     def _open(self) -> socket.socket:
@@ -101,8 +135,9 @@ class RmiLink(SocketLink):
                 reply = self._read_one(first)
             error_id, port = reply.get("ErrorID"), reply.get("PortNumber")
             if not (is_int(error_id) and error_id == 0 and is_int(port) and 0 < port < 65536):
-                raise CommandRejectedError(rmi_error_name(error_id if is_int(error_id) else -1),
-                                           f"FRC_Connect refused: {str(reply)[:200]}")
+                raise CommandRejectedError(
+                    rmi_error_name(error_id if is_int(error_id) else -1), f"FRC_Connect refused: {str(reply)[:200]}"
+                )
             return socket.create_connection((self.host, reply["PortNumber"]), timeout=self.timeout_s)
         except (OSError, RmiProtocolError) as error:
             raise LinkLostError(f"cannot connect to RMI at {self.host}:{self.port}: {error}") from None
@@ -172,13 +207,16 @@ class RmiLink(SocketLink):
     def _dispatch(self, packet: dict) -> None:
         category, name = packet_kind(packet)
         if category == "Communication" and name == "FRC_SystemFault":
-            self._fault_hold("SYSTEM_FAULT", f"controller system fault at SequenceID {str(packet.get('SequenceID'))[:20]}")
+            self._fault_hold(
+                "SYSTEM_FAULT", f"controller system fault at SequenceID {str(packet.get('SequenceID'))[:20]}"
+            )
             return
         if category == "Communication" and name == "FRC_Terminate":
             self._lost("controller sent FRC_Terminate (timeout)")
             return
-        if category == "Instruction" or (name == "Unknown" and is_int(packet.get("SequenceID"))
-                                          and packet["SequenceID"] in self._outstanding):
+        if category == "Instruction" or (
+            name == "Unknown" and is_int(packet.get("SequenceID")) and packet["SequenceID"] in self._outstanding
+        ):
             self._instruction_done(packet)
             return
         key = name if name != "Unknown" else next(iter(self._waiting), "Unknown")
@@ -190,8 +228,13 @@ class RmiLink(SocketLink):
         seq = packet.get("SequenceID")
         error_id = packet.get("ErrorID")
         if not (is_int(seq) and is_int(error_id)):
-            self.events.put(RobotEvent(EventKind.FAULT, code="PROTOCOL",
-                                       message=f"instruction reply without integer SequenceID/ErrorID: {str(packet)[:120]}"))
+            self.events.put(
+                RobotEvent(
+                    EventKind.FAULT,
+                    code="PROTOCOL",
+                    message=f"instruction reply without integer SequenceID/ErrorID: {str(packet)[:120]}",
+                )
+            )
             return
         if error_id != 0:
             with self._lock:
@@ -297,12 +340,28 @@ class RmiLink(SocketLink):
                 if kind == "regular" and self._state == RobotState.REGULAR:
                     k = (index + 1) % len(self.regular_program)
                     self._feed.append(("regular", k, self.regular_program[k], self.regular_speed_mm_s, False))
-            self._send({"Instruction": "FRC_LinearMotion", "SequenceID": seq,
-                        "Configuration": {"UToolNumber": self.utool, "UFrameNumber": self.uframe, "Front": 1,
-                                          "Up": 1, "Left": 0, "Flip": 0, "Turn4": 0, "Turn5": 0, "Turn6": 0},
-                        "Position": position_from_pose(pose), "SpeedType": "mmSec",
-                        "Speed": int(round(speed)), "TermType": "FINE" if fine else "CNT",
-                        "TermValue": 0 if fine else 100})
+            self._send(
+                {
+                    "Instruction": "FRC_LinearMotion",
+                    "SequenceID": seq,
+                    "Configuration": {
+                        "UToolNumber": self.utool,
+                        "UFrameNumber": self.uframe,
+                        "Front": 1,
+                        "Up": 1,
+                        "Left": 0,
+                        "Flip": 0,
+                        "Turn4": 0,
+                        "Turn5": 0,
+                        "Turn6": 0,
+                    },
+                    "Position": position_from_pose(pose),
+                    "SpeedType": "mmSec",
+                    "Speed": int(round(speed)),
+                    "TermType": "FINE" if fine else "CNT",
+                    "TermValue": 0 if fine else 100,
+                }
+            )
 
     def read_pose(self) -> np.ndarray:
         reply = self._command("FRC_ReadCartesianPosition")

@@ -43,22 +43,22 @@ RMI_ERROR_BASE = 2556928
 # in FANUC-CORPORATION/fanuc_driver, fanuc_libs/rmi/src/rmi.cpp). Which of them a real controller
 # returns in each situation below is our reading, not FANUC's statement: see docs/robot-protocol.md.
 RMI_ERRORS = {
-    "INVALID_UTOOL": 2,         # RMIT-002 Invalid UTool Number
-    "INVALID_UFRAME": 3,        # RMIT-003 Invalid UFrame Number
-    "NOT_INITIALIZED": 9,       # RMIT-009 RMI is Not Running (instruction before FRC_Initialize)
-    "INVALID_PACKET": 13,       # RMIT-013 Invalid RMI Command (not one JSON object / not understood)
-    "UNKNOWN_COMMAND": 13,      # RMIT-013 Invalid RMI Command (unknown Communication / Command)
-    "INVALID_STATE": 15,        # RMIT-015 Invalid Controller State (another program moves the robot)
+    "INVALID_UTOOL": 2,  # RMIT-002 Invalid UTool Number
+    "INVALID_UFRAME": 3,  # RMIT-003 Invalid UFrame Number
+    "NOT_INITIALIZED": 9,  # RMIT-009 RMI is Not Running (instruction before FRC_Initialize)
+    "INVALID_PACKET": 13,  # RMIT-013 Invalid RMI Command (not one JSON object / not understood)
+    "UNKNOWN_COMMAND": 13,  # RMIT-013 Invalid RMI Command (unknown Communication / Command)
+    "INVALID_STATE": 15,  # RMIT-015 Invalid Controller State (another program moves the robot)
     "UNKNOWN_INSTRUCTION": 20,  # RMIT-020 Invalid RMI Instruction
-    "INVALID_VALUE": 21,        # RMIT-021 Invalid Value (a field of the wrong type or range)
-    "INVALID_POSITION": 23,     # RMIT-023 Invalid Position Data (Position / JointAngle fields)
-    "HOLD_STATE": 24,           # RMIT-024 RMI is In HOLD State (after a refused instruction, until FRC_Reset)
-    "QUEUE_FULL": 28,           # RMIT-028 Wait for Instruction Done (a 9th instruction outstanding)
-    "INVALID_SEQUENCE": 29,     # RMIT-029 Invalid sequence ID number: RMI holds until FRC_Reset
-    "INVALID_SPEED_TYPE": 30,   # RMIT-030 Invalid Speed Type
-    "INVALID_SPEED": 31,        # RMIT-031 Invalid Speed Value
-    "INVALID_TERM_TYPE": 32,    # RMIT-032 Invalid Term Type
-    "UNREACHABLE": 36,          # RMIT-036 Invalid Destination Position (outside workspace or reach)
+    "INVALID_VALUE": 21,  # RMIT-021 Invalid Value (a field of the wrong type or range)
+    "INVALID_POSITION": 23,  # RMIT-023 Invalid Position Data (Position / JointAngle fields)
+    "HOLD_STATE": 24,  # RMIT-024 RMI is In HOLD State (after a refused instruction, until FRC_Reset)
+    "QUEUE_FULL": 28,  # RMIT-028 Wait for Instruction Done (a 9th instruction outstanding)
+    "INVALID_SEQUENCE": 29,  # RMIT-029 Invalid sequence ID number: RMI holds until FRC_Reset
+    "INVALID_SPEED_TYPE": 30,  # RMIT-030 Invalid Speed Type
+    "INVALID_SPEED": 31,  # RMIT-031 Invalid Speed Value
+    "INVALID_TERM_TYPE": 32,  # RMIT-032 Invalid Term Type
+    "UNREACHABLE": 36,  # RMIT-036 Invalid Destination Position (outside workspace or reach)
 }
 
 

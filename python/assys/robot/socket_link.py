@@ -73,8 +73,11 @@ class SocketLink(RobotLink):
         self.timeout_s = float(timeout_s)
         self.heartbeat_s = None if heartbeat_s is None else float(heartbeat_s)
         self.silence_limit_s = float(silence_limit_s)
-        for name, value in (("timeout_s", self.timeout_s), ("heartbeat_s", self.heartbeat_s),
-                            ("silence limit", self.silence_limit_s)):
+        for name, value in (
+            ("timeout_s", self.timeout_s),
+            ("heartbeat_s", self.heartbeat_s),
+            ("silence limit", self.silence_limit_s),
+        ):
             if value is not None and not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {value}")
         self._sock: socket.socket | None = None
@@ -249,8 +252,9 @@ class SocketLink(RobotLink):
             # never lets recv time out.
             silent_s = time.monotonic() - self._last_rx
             if silent_s > self.silence_limit_s:
-                self._lost(f"no valid message from the controller for {silent_s:.3f} s "
-                           f"(limit {self.silence_limit_s:.3f} s)")
+                self._lost(
+                    f"no valid message from the controller for {silent_s:.3f} s (limit {self.silence_limit_s:.3f} s)"
+                )
                 return
 
     def _heartbeat(self) -> None:

@@ -25,15 +25,14 @@ from .cell import (
     WORKSPACE_MIN_MM,
     default_rig,
 )
-from .ground_truth import GroundTruth, ground_truth
+from .floors import Floor, PaintedLine
+from .ground_truth import GroundTruth, ObstacleTruth, ground_truth, occupancy_truth, true_obstacles, view_truth
+from .lighting import Exposure, Light, Lighting
+from .materials import FLOOR_GREY, Label, Material, Tape
 from .renderer import Renderer, RenderOptions
+from .scenarios_perception import box_material, detection_suite, empty_suite, mixed_suite, with_frame_effects
 from .scene import Capsule, CellScene, ObstacleMotion, Solid, random_scene
 from .shapes import Cylinder, Obstacle, Prism  # issue 12: shapes, materials, floors, lights
-from .materials import FLOOR_GREY, Label, Material, Tape
-from .floors import Floor, PaintedLine
-from .lighting import Exposure, Light, Lighting
-from .ground_truth import ObstacleTruth, occupancy_truth, true_obstacles, view_truth
-from .scenarios_perception import box_material, detection_suite, empty_suite, mixed_suite, with_frame_effects
 
 __all__ = [
     "Box",
@@ -54,9 +53,27 @@ __all__ = [
     "WORKSPACE_MAX_MM",
     "OBSTACLE_REGION_MIN_MM",
     "OBSTACLE_REGION_MAX_MM",
-    "Cylinder", "Prism", "Obstacle", "Material", "Tape", "Label", "FLOOR_GREY", "Floor", "PaintedLine",
-    "Light", "Lighting", "Exposure", "ObstacleTruth", "occupancy_truth", "true_obstacles", "view_truth",
-    "box_material", "detection_suite", "empty_suite", "mixed_suite", "with_frame_effects",
+    "Cylinder",
+    "Prism",
+    "Obstacle",
+    "Material",
+    "Tape",
+    "Label",
+    "FLOOR_GREY",
+    "Floor",
+    "PaintedLine",
+    "Light",
+    "Lighting",
+    "Exposure",
+    "ObstacleTruth",
+    "occupancy_truth",
+    "true_obstacles",
+    "view_truth",
+    "box_material",
+    "detection_suite",
+    "empty_suite",
+    "mixed_suite",
+    "with_frame_effects",
 ]
 
 
@@ -76,7 +93,9 @@ class SimulatedCell:
     seed : int
     """
 
-    def __init__(self, rig=None, scene: CellScene | None = None, options: RenderOptions = RenderOptions(), seed: int = 0):
+    def __init__(
+        self, rig=None, scene: CellScene | None = None, options: RenderOptions = RenderOptions(), seed: int = 0
+    ):
         self.rig = rig if rig is not None else default_rig()
         self.scene = scene if scene is not None else default_scene()
         self.renderer = Renderer(self.rig.cameras, options, seed)

@@ -44,8 +44,9 @@ def default_intrinsics(index: int = 0) -> np.ndarray:
     return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
 
 
-def default_rig(height_mm: float = 2800.0, spacing_mm: float = 1200.0, center_mm=WORKSPACE_CENTER_MM,
-                distortion=DEFAULT_DISTORTION) -> CameraRig:
+def default_rig(
+    height_mm: float = 2800.0, spacing_mm: float = 1200.0, center_mm=WORKSPACE_CENTER_MM, distortion=DEFAULT_DISTORTION
+) -> CameraRig:
     """Three ceiling cameras ``cam1..cam3`` on an equilateral triangle of side ``spacing_mm``,
     ``height_mm`` above the floor, all looking at the workspace centre on the floor.
 
@@ -59,6 +60,7 @@ def default_rig(height_mm: float = 2800.0, spacing_mm: float = 1200.0, center_mm
         angle = np.radians(90.0 + 120.0 * i)
         pos = center + np.array([radius * np.cos(angle), radius * np.sin(angle), 0.0])
         pos[2] = height_mm
-        cams[f"cam{i + 1}"] = Camera.look_at(pos, center, default_intrinsics(i), distortion, (640, 480),
-                                             up_world=(-1.0, 0.0, 0.0), name=f"cam{i + 1}")
+        cams[f"cam{i + 1}"] = Camera.look_at(
+            pos, center, default_intrinsics(i), distortion, (640, 480), up_world=(-1.0, 0.0, 0.0), name=f"cam{i + 1}"
+        )
     return CameraRig(cams)

@@ -100,12 +100,14 @@ def _board_window(camera: Camera, world_from_board: np.ndarray, extent: tuple) -
     width, height = camera.image_size
     lo_x, hi_x, lo_y, hi_y = extent
     t = np.linspace(0.0, 1.0, 41)
-    edges = np.concatenate([
-        np.stack([lo_x + (hi_x - lo_x) * t, np.full_like(t, lo_y)], 1),
-        np.stack([lo_x + (hi_x - lo_x) * t, np.full_like(t, hi_y)], 1),
-        np.stack([np.full_like(t, lo_x), lo_y + (hi_y - lo_y) * t], 1),
-        np.stack([np.full_like(t, hi_x), lo_y + (hi_y - lo_y) * t], 1),
-    ])
+    edges = np.concatenate(
+        [
+            np.stack([lo_x + (hi_x - lo_x) * t, np.full_like(t, lo_y)], 1),
+            np.stack([lo_x + (hi_x - lo_x) * t, np.full_like(t, hi_y)], 1),
+            np.stack([np.full_like(t, lo_x), lo_y + (hi_y - lo_y) * t], 1),
+            np.stack([np.full_like(t, hi_x), lo_y + (hi_y - lo_y) * t], 1),
+        ]
+    )
     outline = np.hstack([edges, np.zeros((len(edges), 1))]) @ world_from_board[:3, :3].T + world_from_board[:3, 3]
     cam_z = outline @ camera.R[2] + camera.t[2]
     uv = camera.project(outline)
@@ -119,10 +121,22 @@ def _board_window(camera: Camera, world_from_board: np.ndarray, extent: tuple) -
     return x0, x1, y0, y1
 
 
-def render_board(camera: Camera, board: Checkerboard, world_from_board, *, supersample: int = 3,
-                 blur_sigma_px: float = 0.0, noise_sigma: float = 0.0, rng=None,
-                 margin_mm: float | None = None, black: float = 25.0, white: float = 225.0,
-                 background: float = 110.0, back_face: float = 80.0, channels: int = 3) -> BoardView:
+def render_board(
+    camera: Camera,
+    board: Checkerboard,
+    world_from_board,
+    *,
+    supersample: int = 3,
+    blur_sigma_px: float = 0.0,
+    noise_sigma: float = 0.0,
+    rng=None,
+    margin_mm: float | None = None,
+    black: float = 25.0,
+    white: float = 225.0,
+    background: float = 110.0,
+    back_face: float = 80.0,
+    channels: int = 3,
+) -> BoardView:
     """Render the board as ``camera`` sees it.
 
     Parameters
@@ -216,8 +230,9 @@ def render_board(camera: Camera, board: Checkerboard, world_from_board, *, super
     return BoardView(image, corners, visible, world_from_board)
 
 
-def render_board_views(rig: CameraRig | Mapping[str, Camera], board: Checkerboard, world_from_board,
-                       **options) -> dict[str, BoardView]:
+def render_board_views(
+    rig: CameraRig | Mapping[str, Camera], board: Checkerboard, world_from_board, **options
+) -> dict[str, BoardView]:
     """Render one board pose for every camera of a rig: ``{camera name: BoardView}``.
 
     ``options`` are passed to :func:`render_board`; a seeded ``rng`` gives each camera its own
@@ -229,9 +244,17 @@ def render_board_views(rig: CameraRig | Mapping[str, Camera], board: Checkerboar
     return {name: render_board(cam, board, world_from_board, rng=generator, **options) for name, cam in items}
 
 
-def intrinsics_board_poses(camera: Camera, board: Checkerboard, n_views: int, rng=None, *,
-                           distance_mm: tuple[float, float] | None = None, max_tilt_deg: float = 45.0,
-                           margin_px: float = 12.0, max_tries: int = 2000) -> list[np.ndarray]:
+def intrinsics_board_poses(
+    camera: Camera,
+    board: Checkerboard,
+    n_views: int,
+    rng=None,
+    *,
+    distance_mm: tuple[float, float] | None = None,
+    max_tilt_deg: float = 45.0,
+    margin_px: float = 12.0,
+    max_tries: int = 2000,
+) -> list[np.ndarray]:
     """Board poses a careful user would show a camera for intrinsic calibration.
 
     Board centres are spread over a grid of image regions (coverage), tilted up to
@@ -276,8 +299,10 @@ def intrinsics_board_poses(camera: Camera, board: Checkerboard, n_views: int, rn
     while len(poses) < n_views:
         tries += 1
         if tries > max_tries:
-            raise ValueError(f"found only {len(poses)} of {n_views} board poses fully inside the image; "
-                             "use a smaller board or a wider distance range")
+            raise ValueError(
+                f"found only {len(poses)} of {n_views} board poses fully inside the image; "
+                "use a smaller board or a wider distance range"
+            )
         cell = len(poses) % (grid_cols * grid_rows)
         # Aim at the cell's part of the image; pull the aim towards the centre after misses.
         pull = min(1.0, failures_in_cell / 40.0)
@@ -305,7 +330,9 @@ def intrinsics_board_poses(camera: Camera, board: Checkerboard, n_views: int, rn
         world_from_board = world_from_cam @ cam_from_board
         pts = board.corners_world(world_from_board)
         # the outer squares must be in view too, or the finder cannot close the grid
-        outer = np.array([[-1, -1], [board.cols, -1], [-1, board.rows], [board.cols, board.rows]], float) * board.square_mm
+        outer = (
+            np.array([[-1, -1], [board.cols, -1], [-1, board.rows], [board.cols, board.rows]], float) * board.square_mm
+        )
         outer_world = np.hstack([outer, np.zeros((4, 1))]) @ world_from_board[:3, :3].T + world_from_board[:3, 3]
         uv = camera.project(np.vstack([pts, outer_world]))
         if np.isfinite(uv).all() and camera.in_image(uv, margin_px=margin_px).all():

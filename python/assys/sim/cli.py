@@ -36,10 +36,12 @@ def sim_sources(count: int, cycle_s: float = 20.0):
         raise ValueError(f"the simulated cell has {rig_size} cameras, {count} were asked for")
     target = default_scene().obstacle
     x, y = float(target.center_mm[0]), float(target.center_mm[1])
-    motion = ObstacleMotion(size_mm=np.asarray(target.size_mm), removed_at_s=0.75 * cycle_s,
-                            keyframes=[(0.15 * cycle_s, x, y - 900.0, target.yaw_deg),
-                                       (0.35 * cycle_s, x, y, target.yaw_deg)],
-                            base=default_scene().with_obstacle(None))
+    motion = ObstacleMotion(
+        size_mm=np.asarray(target.size_mm),
+        removed_at_s=0.75 * cycle_s,
+        keyframes=[(0.15 * cycle_s, x, y - 900.0, target.yaw_deg), (0.35 * cycle_s, x, y, target.yaw_deg)],
+        base=default_scene().with_obstacle(None),
+    )
 
     def source_for(index: int):
         renderer = []  # built on the first picture: a renderer's set-up costs about 0.5 s
@@ -48,6 +50,7 @@ def sim_sources(count: int, cycle_s: float = 20.0):
             if not renderer:
                 renderer.append(SimulatedCell().renderer)
             return renderer[0].render(motion.scene_at(t % cycle_s), index)
+
         return frame
 
     return [source_for(i) for i in range(count)]
@@ -55,6 +58,7 @@ def sim_sources(count: int, cycle_s: float = 20.0):
 
 def _synthetic_sources(count: int):
     from .synthetic_frames import MovingSquare
+
     return [MovingSquare(phase=i / max(1, count)) for i in range(count)]
 
 
@@ -65,9 +69,14 @@ def _virtual_cameras(args) -> int:
     if args.cameras < 1:
         raise ValueError(f"--cameras must be >= 1, got {args.cameras}")
     auth = None if args.auth == "none" else args.auth
-    options = dict(auth=auth, username=args.username, password=args.password,
-                   quality=args.quality, overlay=not args.no_overlay,
-                   send_timestamps=not args.no_timestamps)
+    options = dict(
+        auth=auth,
+        username=args.username,
+        password=args.password,
+        quality=args.quality,
+        overlay=not args.no_overlay,
+        send_timestamps=not args.no_timestamps,
+    )
 
     def port(i: int) -> int:
         return 0 if args.port == 0 else args.port + i
@@ -76,8 +85,7 @@ def _virtual_cameras(args) -> int:
     try:
         if args.replay:
             count = len(Recording(args.replay).cameras)
-            cameras = serve_recording(args.replay, host=args.host,
-                                      ports=[port(i) for i in range(count)], **options)
+            cameras = serve_recording(args.replay, host=args.host, ports=[port(i) for i in range(count)], **options)
             what = f"recording {args.replay}"
         else:
             source = args.source
@@ -85,16 +93,23 @@ def _virtual_cameras(args) -> int:
                 try:
                     sources = sim_sources(args.cameras)
                 except ImportError as exc:
-                    print(f"simulated cell unavailable ({exc}); serving the synthetic square",
-                          file=sys.stderr)
+                    print(f"simulated cell unavailable ({exc}); serving the synthetic square", file=sys.stderr)
                     sources, source = _synthetic_sources(args.cameras), "synthetic"
             else:
                 sources = _synthetic_sources(args.cameras)
             for i, frame_source in enumerate(sources):
                 phase = i / len(sources) if args.free_running else 0.0
-                cameras.append(VirtualAxisCamera(frame_source, fps=args.fps, host=args.host,
-                                                 port=port(i), name=f"cam{i + 1}", phase=phase,
-                                                 **options).start())
+                cameras.append(
+                    VirtualAxisCamera(
+                        frame_source,
+                        fps=args.fps,
+                        host=args.host,
+                        port=port(i),
+                        name=f"cam{i + 1}",
+                        phase=phase,
+                        **options,
+                    ).start()
+                )
             what = f"{source} source at {args.fps:g} fps"
         print(f"serving {len(cameras)} virtual AXIS cameras ({what}); auth: {args.auth}")
         for camera in cameras:
@@ -114,29 +129,45 @@ def _virtual_cameras(args) -> int:
 def register(subparsers) -> None:
     """Add the fixtures' subcommands (``virtual-cameras``, ``virtual-robot``) to the assys CLI."""
     p = subparsers.add_parser(
-        "virtual-cameras", help="serve virtual AXIS cameras (VAPIX motion JPEG) on loopback",
+        "virtual-cameras",
+        help="serve virtual AXIS cameras (VAPIX motion JPEG) on loopback",
         description="Serve N virtual AXIS cameras, one per TCP port starting at --port, with the "
-                    "VAPIX endpoints /axis-cgi/mjpg/video.cgi and /axis-cgi/jpg/image.cgi. "
-                    "Faults: GET /axis-cgi/assys/fault.cgi?kind=freeze|drop|corrupt|stall|skew"
-                    "[&duration=S][&count=N][&offset=S]; counters: /axis-cgi/assys/stats.cgi.")
-    p.add_argument("--port", type=int, default=8081,
-                   help="port of the first camera; the others follow (default 8081; 0 = free ports)")
+        "VAPIX endpoints /axis-cgi/mjpg/video.cgi and /axis-cgi/jpg/image.cgi. "
+        "Faults: GET /axis-cgi/assys/fault.cgi?kind=freeze|drop|corrupt|stall|skew"
+        "[&duration=S][&count=N][&offset=S]; counters: /axis-cgi/assys/stats.cgi.",
+    )
+    p.add_argument(
+        "--port",
+        type=int,
+        default=8081,
+        help="port of the first camera; the others follow (default 8081; 0 = free ports)",
+    )
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--cameras", type=int, default=3, help="number of cameras (default 3)")
     p.add_argument("--fps", type=float, default=20.0, help="capture rate (default 20)")
-    p.add_argument("--source", choices=("sim", "synthetic"), default="sim",
-                   help="sim: the simulated cell (default); synthetic: a moving square (cheap)")
+    p.add_argument(
+        "--source",
+        choices=("sim", "synthetic"),
+        default="sim",
+        help="sim: the simulated cell (default); synthetic: a moving square (cheap)",
+    )
     p.add_argument("--replay", metavar="DIR", help="serve a recording made by record-cameras")
     p.add_argument("--auth", choices=("none", "basic", "digest"), default="none")
     p.add_argument("--username", default="root")
     p.add_argument("--password", default="pass")
     p.add_argument("--quality", type=int, default=80, help="JPEG quality 1..100 (default 80)")
     p.add_argument("--no-overlay", action="store_true", help="no name/number/time overlay")
-    p.add_argument("--no-timestamps", action="store_true",
-                   help="omit X-Timestamp/X-Frame-Number part headers (like a real AXIS camera)")
-    p.add_argument("--free-running", action="store_true",
-                   help="offset the cameras' capture grids by 1/N period each, like unsynchronised "
-                        "AXIS cameras (default: all capture at the same instants)")
+    p.add_argument(
+        "--no-timestamps",
+        action="store_true",
+        help="omit X-Timestamp/X-Frame-Number part headers (like a real AXIS camera)",
+    )
+    p.add_argument(
+        "--free-running",
+        action="store_true",
+        help="offset the cameras' capture grids by 1/N period each, like unsynchronised "
+        "AXIS cameras (default: all capture at the same instants)",
+    )
     p.add_argument("--duration", type=float, default=0.0, help="stop after S seconds (0: never)")
     p.set_defaults(func=_virtual_cameras)
     _register_virtual_robot(subparsers)
@@ -173,17 +204,25 @@ def _register_virtual_robot(subparsers) -> None:
     from .virtual_arm import DEFAULT_REGULAR_PROGRAM
 
     parser = subparsers.add_parser(
-        "virtual-robot", help="serve a simulated Arc Mate 100iB controller (ASSYS/1 and FANUC RMI)",
+        "virtual-robot",
+        help="serve a simulated Arc Mate 100iB controller (ASSYS/1 and FANUC RMI)",
         description="Simulated FANUC controller on loopback: the assys KAREL-server protocol on --port, RMI on "
-                    "--rmi-port (session port = next free one, announced in the FRC_Connect reply).")
+        "--rmi-port (session port = next free one, announced in the FRC_Connect reply).",
+    )
     parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     parser.add_argument("--port", type=int, default=6000, help="ASSYS/1 port (default 6000, 0 = ephemeral)")
     parser.add_argument("--rmi-port", type=int, default=16001, help="RMI connect port (default 16001)")
     program = parser.add_argument_group("program")
-    program.add_argument("--program", type=_poses, default=DEFAULT_REGULAR_PROGRAM,
-                         help="regular program: JSON list of [x,y,z,W,P,R] poses or a file holding one")
+    program.add_argument(
+        "--program",
+        type=_poses,
+        default=DEFAULT_REGULAR_PROGRAM,
+        help="regular program: JSON list of [x,y,z,W,P,R] poses or a file holding one",
+    )
     program.add_argument("--speed", type=float, default=250.0, help="regular program TCP speed, mm/s")
-    program.add_argument("--tool", type=_tool, default=None, help="flange_from_tool x,y,z,W,P,R (default 0,0,100,0,0,0)")
+    program.add_argument(
+        "--tool", type=_tool, default=None, help="flange_from_tool x,y,z,W,P,R (default 0,0,100,0,0,0)"
+    )
     program.add_argument("--start-running", action="store_true", help="run the regular program before any PC connects")
     program.add_argument("--heartbeat-timeout", type=float, default=0.5, help="hold after this much PC silence, s")
     program.add_argument("--accel", type=float, default=2000.0, help="move acceleration, mm/s^2")
@@ -191,8 +230,9 @@ def _register_virtual_robot(subparsers) -> None:
     faults = parser.add_argument_group("fault injection")
     faults.add_argument("--fault-delay", type=float, default=0.0, help="delay every reply by this many s")
     faults.add_argument("--fault-garbage", action="store_true", help="send a garbage line before every reply")
-    faults.add_argument("--fault-drop-after", type=float, default=0.0,
-                        help="drop every session this many s after start (0 = never)")
+    faults.add_argument(
+        "--fault-drop-after", type=float, default=0.0, help="drop every session this many s after start (0 = never)"
+    )
     parser.set_defaults(func=_virtual_robot)
 
 
@@ -202,13 +242,24 @@ def _virtual_robot(args) -> int:
 
     kinematics = ArmKinematics() if args.tool is None else ArmKinematics(flange_from_tool_pose=args.tool)
     controller = VirtualController(
-        host=args.host, port=args.port, rmi_port=args.rmi_port, regular_program=args.program,
-        regular_speed_mm_s=args.speed, kinematics=kinematics, heartbeat_timeout_s=args.heartbeat_timeout,
-        accel_mm_s2=args.accel, hold_decel_mm_s2=args.hold_decel, start_running=args.start_running,
-        faults=FaultInjection(reply_delay_s=args.fault_delay, garbage_before_reply=args.fault_garbage))
+        host=args.host,
+        port=args.port,
+        rmi_port=args.rmi_port,
+        regular_program=args.program,
+        regular_speed_mm_s=args.speed,
+        kinematics=kinematics,
+        heartbeat_timeout_s=args.heartbeat_timeout,
+        accel_mm_s2=args.accel,
+        hold_decel_mm_s2=args.hold_decel,
+        start_running=args.start_running,
+        faults=FaultInjection(reply_delay_s=args.fault_delay, garbage_before_reply=args.fault_garbage),
+    )
     ports = controller.start()
-    print(f"virtual robot on {args.host}: assys {ports.get('assys')}, RMI {ports.get('rmi')} "
-          f"(session {ports.get('rmi_session')}); Ctrl-C to stop", flush=True)
+    print(
+        f"virtual robot on {args.host}: assys {ports.get('assys')}, RMI {ports.get('rmi')} "
+        f"(session {ports.get('rmi_session')}); Ctrl-C to stop",
+        flush=True,
+    )
     started = time.monotonic()
     dropped = False
     try:

@@ -72,7 +72,7 @@ def _noise(rng, shape, scales_amps) -> np.ndarray:
     for scale, amp in scales_amps:
         small = rng.normal(0, 1, (h // scale + 3, w // scale + 3)).astype(np.float32)
         big = cv2.resize(small, ((w // scale + 3) * scale, (h // scale + 3) * scale), interpolation=cv2.INTER_CUBIC)
-        out += amp * big[scale:scale + h, scale:scale + w]
+        out += amp * big[scale : scale + h, scale : scale + w]
     return out
 
 

@@ -37,33 +37,46 @@ def gallery_scenes() -> list[tuple[str, CellScene]]:
     """(title, scene) for each panel."""
     box = Box.on_floor(950, 120, (320, 260, 380), 20.0)
     taped = cardboard_box(3, Tape(55.0), (Label((60.0, 60.0), (100.0, 70.0), 8.0, seed=3),))
-    colours = CellScene(obstacles=(
-        Obstacle((Box.on_floor(700, -250, (280, 280, 350), 10.0),), (flat(FLOOR_GREY),), "box"),
-        Obstacle((Box.on_floor(1150, -250, (280, 280, 350), -15.0),), (flat(DARK_BGR),), "box"),
-        Obstacle((Box.on_floor(700, 300, (280, 280, 350), 30.0),), (flat(WHITE_BGR),), "box"),
-        Obstacle((Box.on_floor(1150, 300, (280, 280, 350), 0.0),), (flat(BLUE_BGR),), "box")))
-    pieces = CellScene(obstacles=(cylinder_obstacle(650, -400, 70, 1800, flat(FLOOR_GREY)),
-                                  cylinder_obstacle(1100, -350, 200, 300, flat(FLOOR_GREY)),
-                                  cylinder_obstacle(700, 350, 200, 1200, flat(DARK_BGR)),
-                                  cylinder_obstacle(1200, 300, 70, 900, flat(WHITE_BGR))))
-    shapes = CellScene(obstacles=(l_shape(650, -350, 30.0, material=flat((60, 140, 200))),
-                                  table(1100, 350, -10.0, (900.0, 550.0), 750.0, material=flat((150, 170, 180)),
-                                        leg_material=flat(DARK_BGR)),
-                                  person(1150, -300, 150.0, 1750.0, flat((140, 90, 40)), flat((120, 150, 200)),
-                                         arms_out=0.4),
-                                  prism_obstacle([[550, 250], [750, 180], [820, 380], [640, 470]], 500.0,
-                                                 flat((80, 80, 160)))))
-    lines = (PaintedLine((0.0, -550.0), (2000.0, -550.0), 100.0, "hazard"),
-             PaintedLine((1350.0, -1500.0), (1350.0, 1500.0), 70.0, "white"),
-             PaintedLine((0.0, 500.0), (2000.0, 500.0), 60.0, "yellow"))
-    light_floor = CellScene(obstacle=Box.on_floor(900, 0, (300, 300, 400), 15.0), obstacle_material=flat(WHITE_BGR),
-                            floor=Floor("light"))
+    colours = CellScene(
+        obstacles=(
+            Obstacle((Box.on_floor(700, -250, (280, 280, 350), 10.0),), (flat(FLOOR_GREY),), "box"),
+            Obstacle((Box.on_floor(1150, -250, (280, 280, 350), -15.0),), (flat(DARK_BGR),), "box"),
+            Obstacle((Box.on_floor(700, 300, (280, 280, 350), 30.0),), (flat(WHITE_BGR),), "box"),
+            Obstacle((Box.on_floor(1150, 300, (280, 280, 350), 0.0),), (flat(BLUE_BGR),), "box"),
+        )
+    )
+    pieces = CellScene(
+        obstacles=(
+            cylinder_obstacle(650, -400, 70, 1800, flat(FLOOR_GREY)),
+            cylinder_obstacle(1100, -350, 200, 300, flat(FLOOR_GREY)),
+            cylinder_obstacle(700, 350, 200, 1200, flat(DARK_BGR)),
+            cylinder_obstacle(1200, 300, 70, 900, flat(WHITE_BGR)),
+        )
+    )
+    shapes = CellScene(
+        obstacles=(
+            l_shape(650, -350, 30.0, material=flat((60, 140, 200))),
+            table(1100, 350, -10.0, (900.0, 550.0), 750.0, material=flat((150, 170, 180)), leg_material=flat(DARK_BGR)),
+            person(1150, -300, 150.0, 1750.0, flat((140, 90, 40)), flat((120, 150, 200)), arms_out=0.4),
+            prism_obstacle([[550, 250], [750, 180], [820, 380], [640, 470]], 500.0, flat((80, 80, 160))),
+        )
+    )
+    lines = (
+        PaintedLine((0.0, -550.0), (2000.0, -550.0), 100.0, "hazard"),
+        PaintedLine((1350.0, -1500.0), (1350.0, 1500.0), 70.0, "white"),
+        PaintedLine((0.0, 500.0), (2000.0, 500.0), 60.0, "yellow"),
+    )
+    light_floor = CellScene(
+        obstacle=Box.on_floor(900, 0, (300, 300, 400), 15.0), obstacle_material=flat(WHITE_BGR), floor=Floor("light")
+    )
     area = Lighting((Light((1300.0, -700.0, 2900.0), 1.0, (800.0, 800.0)),), 0.9)
     two = Lighting((Light((1400.0, -800.0, 3000.0), 0.8), Light((300.0, 900.0, 3200.0), 0.6, (500.0, 500.0))), 0.9)
     outside_lamp = Lighting((Light((3300.0, 200.0, 3000.0), 1.1), Light((900.0, 0.0, 3500.0), 0.3)), 1.0)
-    field = Exposure(1.15, (0.95, 1.0, 1.06), ((0.12, -0.08, -0.1, 0.05, -0.08),
-                                                (0.10, -0.06, -0.1, 0.04, -0.06),
-                                                (0.05, -0.02, -0.1, 0.02, -0.05)))
+    field = Exposure(
+        1.15,
+        (0.95, 1.0, 1.06),
+        ((0.12, -0.08, -0.1, 0.05, -0.08), (0.10, -0.06, -0.1, 0.04, -0.06), (0.05, -0.02, -0.1, 0.02, -0.05)),
+    )
     return [
         ("legacy scene (polygon renderer)", CellScene(obstacle=box)),
         ("cardboard, tape, label", CellScene(obstacle=box, obstacle_material=taped)),
@@ -76,10 +89,17 @@ def gallery_scenes() -> list[tuple[str, CellScene]]:
         ("point light: hard shadows", replace(shapes, lighting=_LAMP)),
         ("area light: soft shadows", replace(shapes, lighting=area)),
         ("two lights", replace(pieces, lighting=two)),
-        ("shadows from outside the cell", CellScene(outside=(person(2000, 150, 180.0, 1800.0, flat((60, 50, 45))),
-                                                             shelf(1000, 1400, 0.0, (1400.0, 400.0, 2000.0),
-                                                                   flat((90, 90, 95)))),
-                                                    lighting=outside_lamp, floor=Floor("stone"))),
+        (
+            "shadows from outside the cell",
+            CellScene(
+                outside=(
+                    person(2000, 150, 180.0, 1800.0, flat((60, 50, 45))),
+                    shelf(1000, 1400, 0.0, (1400.0, 400.0, 2000.0), flat((90, 90, 95))),
+                ),
+                lighting=outside_lamp,
+                floor=Floor("stone"),
+            ),
+        ),
         ("exposure + white-balance field", CellScene(obstacle=box, obstacle_material=taped, exposure=field)),
     ]
 
@@ -124,14 +144,19 @@ def render_gallery(view: int = 0, scale: float = 0.5, seed: int = 1) -> tuple[np
     sheet = np.zeros((rows * sh, cols * sw, 3), np.uint8)
     for k, p in enumerate(small):
         r, c = divmod(k, cols)
-        sheet[r * sh:(r + 1) * sh, c * sw:(c + 1) * sw] = p
+        sheet[r * sh : (r + 1) * sh, c * sw : (c + 1) * sw] = p
     return sheet, times
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m assys.sim.gallery", description=__doc__.splitlines()[0])
-    ap.add_argument("out", type=Path, nargs="?", default=Path("out/sim_gallery.png"),
-                    help="PNG file to write (default out/sim_gallery.png)")
+    ap.add_argument(
+        "out",
+        type=Path,
+        nargs="?",
+        default=Path("out/sim_gallery.png"),
+        help="PNG file to write (default out/sim_gallery.png)",
+    )
     ap.add_argument("--view", type=int, default=0, help="camera index 0-2")
     ap.add_argument("--scale", type=float, default=0.5, help="panel scale")
     args = ap.parse_args(argv)
@@ -143,8 +168,10 @@ def main(argv=None) -> int:
     if not cv2.imwrite(str(args.out), sheet):
         print(f"could not write {args.out}", file=sys.stderr)
         return 1
-    print(f"wrote {args.out} ({sheet.shape[1]}x{sheet.shape[0]}); render ms per panel (first includes set-up): "
-          + ", ".join(f"{t:.0f}" for t in times))
+    print(
+        f"wrote {args.out} ({sheet.shape[1]}x{sheet.shape[0]}); render ms per panel (first includes set-up): "
+        + ", ".join(f"{t:.0f}" for t in times)
+    )
     return 0
 
 

@@ -18,8 +18,15 @@ from ..box import Box
 from .renderer import _FACE_NORMALS_LOCAL, _FACES
 from .scene import CellScene
 
-__all__ = ["GroundTruth", "ground_truth", "ObstacleTruth", "true_obstacles", "scene_primitives",
-           "occupancy_truth", "view_truth"]
+__all__ = [
+    "GroundTruth",
+    "ground_truth",
+    "ObstacleTruth",
+    "true_obstacles",
+    "scene_primitives",
+    "occupancy_truth",
+    "view_truth",
+]
 
 
 @dataclass(frozen=True)
@@ -193,8 +200,9 @@ def true_obstacles(scene: CellScene, include_clutter: bool = True) -> list[Obsta
     out = []
     for ob in things:
         z0, z1 = ob.z_range_mm()
-        out.append(ObstacleTruth(ob.kind, ob.footprint_xy(), z0, z1, float(sum(volume_mm3(p) for p in ob.parts)),
-                                 ob.parts))
+        out.append(
+            ObstacleTruth(ob.kind, ob.footprint_xy(), z0, z1, float(sum(volume_mm3(p) for p in ob.parts)), ob.parts)
+        )
     return out
 
 
@@ -207,8 +215,9 @@ def scene_primitives(scene: CellScene, include_clutter: bool = True, include_out
     return prims
 
 
-def occupancy_truth(scene: CellScene, origin_mm, shape, voxel_mm: float, include_clutter: bool = True,
-                    include_outside: bool = False) -> np.ndarray:
+def occupancy_truth(
+    scene: CellScene, origin_mm, shape, voxel_mm: float, include_clutter: bool = True, include_outside: bool = False
+) -> np.ndarray:
     """Exact occupancy: which voxel centres lie inside a true obstacle.
 
     Parameters
@@ -242,7 +251,7 @@ def occupancy_truth(scene: CellScene, origin_mm, shape, voxel_mm: float, include
         axes = [origin[a] + (np.arange(i0[a], i1[a] + 1) + 0.5) * voxel_mm for a in range(3)]
         X, Y, Z = np.meshgrid(*axes, indexing="ij")
         inside = contains(prim, np.column_stack([X.ravel(), Y.ravel(), Z.ravel()])).reshape(X.shape)
-        grid[i0[0]:i1[0] + 1, i0[1]:i1[1] + 1, i0[2]:i1[2] + 1] |= inside
+        grid[i0[0] : i1[0] + 1, i0[1] : i1[1] + 1, i0[2] : i1[2] + 1] |= inside
     return grid
 
 

@@ -50,7 +50,9 @@ class Light:
     def __post_init__(self):
         p = tuple(float(v) for v in self.position_mm)
         if len(p) != 3 or not all(np.isfinite(p)) or p[2] <= 0:
-            raise ValueError(f"Light position must be 3 finite values above the floor (z > 0), got {self.position_mm!r}")
+            raise ValueError(
+                f"Light position must be 3 finite values above the floor (z > 0), got {self.position_mm!r}"
+            )
         if not self.intensity >= 0:
             raise ValueError(f"Light intensity must be >= 0, got {self.intensity}")
         object.__setattr__(self, "position_mm", p)
@@ -71,8 +73,9 @@ class Light:
         gx, gy = np.meshgrid(g, g)
         jit = (rng.random((k * k, 2)) - 0.5) / k
         uv = np.column_stack([gx.ravel(), gy.ravel()]) + jit
-        return np.column_stack([c[0] + uv[:, 0] * self.size_mm[0], c[1] + uv[:, 1] * self.size_mm[1],
-                                np.full(k * k, c[2])])
+        return np.column_stack(
+            [c[0] + uv[:, 0] * self.size_mm[0], c[1] + uv[:, 1] * self.size_mm[1], np.full(k * k, c[2])]
+        )
 
 
 @dataclass(frozen=True)
@@ -103,8 +106,9 @@ class Lighting:
     def reference(self) -> float:
         """E_ref: the unshadowed floor's illumination at the reference point."""
         up = np.array([[0.0, 0.0, 1.0]])
-        return float(self.ambient + sum(self.direct(k, REFERENCE_POINT_MM[None], up)[0]
-                                        for k in range(len(self.lights))))
+        return float(
+            self.ambient + sum(self.direct(k, REFERENCE_POINT_MM[None], up)[0] for k in range(len(self.lights)))
+        )
 
 
 @dataclass(frozen=True)
@@ -148,8 +152,9 @@ class Exposure:
         return cv2.merge(planes)
 
 
-def random_exposure(rng: np.random.Generator, gain_range=(0.75, 1.3), wb_spread: float = 0.05,
-                    field_amplitude: float = 0.10) -> Exposure:
+def random_exposure(
+    rng: np.random.Generator, gain_range=(0.75, 1.3), wb_spread: float = 0.05, field_amplitude: float = 0.10
+) -> Exposure:
     """A random exposure: global gain, white balance within +-``wb_spread`` per channel and a
     field whose gain varies by at most about +-``field_amplitude`` across the image."""
     gain = float(rng.uniform(*gain_range))
@@ -190,9 +195,10 @@ def _silhouette_points(capsule: tuple, samples: np.ndarray) -> np.ndarray:
         e2 = np.cross(u, e1)
         ratio = np.minimum(r / d, 0.999)
         centre = c[None, :] - u * (r * ratio)
-        rho = r * np.sqrt(1.0 - ratio ** 2) / np.cos(np.pi / len(_RING))
-        ring = (centre[:, None, :] + rho[:, None, :] * (_RING.real[None, :, None] * e1[:, None, :]
-                                                        + _RING.imag[None, :, None] * e2[:, None, :]))
+        rho = r * np.sqrt(1.0 - ratio**2) / np.cos(np.pi / len(_RING))
+        ring = centre[:, None, :] + rho[:, None, :] * (
+            _RING.real[None, :, None] * e1[:, None, :] + _RING.imag[None, :, None] * e2[:, None, :]
+        )
         out.append(ring)
     return np.concatenate(out, axis=1)
 

@@ -104,8 +104,9 @@ def flat(color_bgr) -> Material:
 
 def cardboard_box(seed: int = 0, tape: Tape | None = Tape(), labels=(), color_bgr=CARDBOARD_BGR) -> Material:
     """Brown corrugated cardboard, by default with a tape strip across the top."""
-    return Material(color_bgr=color_bgr, texture="cardboard", texture_amplitude=0.07, tape=tape,
-                    labels=tuple(labels), seed=seed)
+    return Material(
+        color_bgr=color_bgr, texture="cardboard", texture_amplitude=0.07, tape=tape, labels=tuple(labels), seed=seed
+    )
 
 
 @lru_cache(maxsize=8)
@@ -117,7 +118,7 @@ def _cardboard_texture(seed: int) -> np.ndarray:
     field = np.zeros((n, n), np.float32)
     for scale, amp in ((64, 1.0), (16, 0.6), (4, 0.35)):
         small = rng.normal(0, 1, (n // scale, n // scale)).astype(np.float32)
-        big = cv2.resize(np.tile(small, (3, 3)), (3 * n, 3 * n), interpolation=cv2.INTER_CUBIC)[n:2 * n, n:2 * n]
+        big = cv2.resize(np.tile(small, (3, 3)), (3 * n, 3 * n), interpolation=cv2.INTER_CUBIC)[n : 2 * n, n : 2 * n]
         field += amp * big
     field += 0.25 * rng.normal(0, 1, (n, n)).astype(np.float32)
     yy = np.arange(n, dtype=np.float32)[:, None]
@@ -143,7 +144,7 @@ def _label_raster(label: Label) -> np.ndarray:
     while x < w - margin:
         bw = int(rng.integers(1, 4))
         if rng.random() < 0.55:
-            img[bar_top:h - margin, x:min(x + bw, w - margin)] = ink
+            img[bar_top : h - margin, x : min(x + bw, w - margin)] = ink
         x += bw + int(rng.integers(1, 3))
     # text lines: words of glyph-sized blocks
     line_h, pitch = max(3, int(4.0 * ppm)), max(5, int(7.0 * ppm))
@@ -157,7 +158,7 @@ def _label_raster(label: Label) -> np.ndarray:
                 if x + gw > w - margin:
                     break
                 top = y + int(rng.integers(0, 2))
-                img[top:y + line_h, x:x + gw] = ink
+                img[top : y + line_h, x : x + gw] = ink
                 x += gw + 1
             x += int(rng.integers(4, 8))
         y += pitch
@@ -176,8 +177,9 @@ def _sample_raster(raster: np.ndarray, px: np.ndarray, py: np.ndarray, wrap: boo
     return out.reshape(rows * cols, -1)[:n]
 
 
-def albedo(material: Material, floor_bgr: np.ndarray, uv_mm: np.ndarray, face: np.ndarray, prim,
-           part_index: int = 0) -> np.ndarray:
+def albedo(
+    material: Material, floor_bgr: np.ndarray, uv_mm: np.ndarray, face: np.ndarray, prim, part_index: int = 0
+) -> np.ndarray:
     """Surface colour (N, 3) float32, BGR, at surface coordinates ``uv_mm`` (N, 2) on ``face``.
 
     ``prim`` is the primitive (decals apply to boxes only), ``floor_bgr`` the colour that
@@ -225,8 +227,9 @@ def albedo(material: Material, floor_bgr: np.ndarray, uv_mm: np.ndarray, face: n
                 continue
             raster = _label_raster(label)
             ppm = raster.shape[1] / w
-            vals = _sample_raster(raster, (lx[inside] + w / 2.0) * ppm - 0.5, (ly[inside] + h / 2.0) * ppm - 0.5,
-                                  wrap=False)
+            vals = _sample_raster(
+                raster, (lx[inside] + w / 2.0) * ppm - 0.5, (ly[inside] + h / 2.0) * ppm - 0.5, wrap=False
+            )
             idx = np.flatnonzero(top)[inside]
             col[idx] = vals
     return col

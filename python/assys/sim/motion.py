@@ -100,10 +100,19 @@ class MotionEngine:
         Time to reach full speed on a joint move, s.
     """
 
-    def __init__(self, kinematics: ArmKinematics, start_joints_deg, accel_mm_s2: float = 2000.0,
-                 hold_decel_mm_s2: float = 5000.0, joint_ramp_s: float = 0.15):
-        for name, value in (("accel_mm_s2", accel_mm_s2), ("hold_decel_mm_s2", hold_decel_mm_s2),
-                            ("joint_ramp_s", joint_ramp_s)):
+    def __init__(
+        self,
+        kinematics: ArmKinematics,
+        start_joints_deg,
+        accel_mm_s2: float = 2000.0,
+        hold_decel_mm_s2: float = 5000.0,
+        joint_ramp_s: float = 0.15,
+    ):
+        for name, value in (
+            ("accel_mm_s2", accel_mm_s2),
+            ("hold_decel_mm_s2", hold_decel_mm_s2),
+            ("joint_ramp_s", joint_ramp_s),
+        ):
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be > 0, got {value}")
         self.kinematics = kinematics
@@ -171,7 +180,7 @@ class MotionEngine:
         segment = self._segment
         ahead = max(segment.length - self._distance, 0.0)
         if not (segment.target.stop or segment.target.joints is not None):
-            horizon = segment.speed ** 2 / segment.accel + 1.0
+            horizon = segment.speed**2 / segment.accel + 1.0
             previous = segment.target.pose
             for target in self.queue:
                 if target.joints is not None or ahead > horizon:
@@ -238,6 +247,11 @@ class MotionEngine:
             self.pose = segment.target.pose.copy() if segment.target.joints is None else self.pose
             self._segment = None
             self._distance = 0.0
-            if segment.target.stop or not self.queue or self.queue[0].joints is not None or segment.target.joints is not None:
+            if (
+                segment.target.stop
+                or not self.queue
+                or self.queue[0].joints is not None
+                or segment.target.joints is not None
+            ):
                 self.velocity = 0.0
         return reached

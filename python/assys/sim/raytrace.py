@@ -13,8 +13,18 @@ from ..box import Box
 from .materials import Material, albedo
 from .shapes import Capsule, aabb, hull_points, intersect, surface_normals, surface_uv
 
-__all__ = ["FLOOR", "OBSTACLE", "CLUTTER", "OCCLUDER", "OUTSIDE", "ARM", "CATEGORY_NAMES", "Item",
-           "compile_scene", "shade"]
+__all__ = [
+    "FLOOR",
+    "OBSTACLE",
+    "CLUTTER",
+    "OCCLUDER",
+    "OUTSIDE",
+    "ARM",
+    "CATEGORY_NAMES",
+    "Item",
+    "compile_scene",
+    "shade",
+]
 
 # What a pixel sees (ViewTruth.category codes)
 FLOOR, OBSTACLE, CLUTTER, OCCLUDER, OUTSIDE, ARM = 0, 1, 2, 3, 4, 5
@@ -55,8 +65,11 @@ def compile_scene(scene) -> tuple[list[Item], list[tuple[int, object]]]:
         if isinstance(thing, Obstacle):
             parts = list(zip(thing.parts, thing.materials))
         elif isinstance(thing, Box):
-            mat = scene.obstacle_material if category == OBSTACLE and scene.obstacle_material is not None else \
-                Material(color_bgr=tuple(scene.obstacle_color_bgr) if category == OBSTACLE else FOAM_BGR)
+            mat = (
+                scene.obstacle_material
+                if category == OBSTACLE and scene.obstacle_material is not None
+                else Material(color_bgr=tuple(scene.obstacle_color_bgr) if category == OBSTACLE else FOAM_BGR)
+            )
             parts = [(thing, mat)]
         elif isinstance(thing, Capsule):
             parts = [(thing, Material(color_bgr=ARM_BGR))]
@@ -64,7 +77,9 @@ def compile_scene(scene) -> tuple[list[Item], list[tuple[int, object]]]:
             parts = [(thing.box, Material(color_bgr=tuple(thing.color_bgr)))]
         for j, (prim, mat) in enumerate(parts):
             lo, hi = aabb(prim)
-            items.append(Item(prim, mat, category, index, j, lo, hi, 0.5 * (lo + hi), 0.5 * float(np.linalg.norm(hi - lo))))
+            items.append(
+                Item(prim, mat, category, index, j, lo, hi, 0.5 * (lo + hi), 0.5 * float(np.linalg.norm(hi - lo)))
+            )
 
     if scene.obstacle is not None:
         add(scene.obstacle, OBSTACLE)
@@ -107,8 +122,9 @@ def first_hits(items: list[Item], origin: np.ndarray, dirs: np.ndarray, candidat
     return t_best, i_best, f_best
 
 
-def _visibility(items: list[Item], points: np.ndarray, normals: np.ndarray, own: np.ndarray,
-                light_points: np.ndarray) -> np.ndarray:
+def _visibility(
+    items: list[Item], points: np.ndarray, normals: np.ndarray, own: np.ndarray, light_points: np.ndarray
+) -> np.ndarray:
     """Fraction (N,) of the light's sample points each surface point sees unblocked by other items."""
     vis = np.zeros(len(points))
     start = points + 0.5 * normals
@@ -136,7 +152,7 @@ def _visibility(items: list[Item], points: np.ndarray, normals: np.ndarray, own:
             wk = it.centre - start[cand]
             sp = np.clip(np.einsum("ij,ij->i", wk, u[cand]), 0.0, dist[cand])
             q = wk - sp[:, None] * u[cand]
-            idx = cand[np.einsum("ij,ij->i", q, q) <= it.radius ** 2]
+            idx = cand[np.einsum("ij,ij->i", q, q) <= it.radius**2]
             if len(idx) == 0:
                 continue
             t, _ = intersect(it.prim, start[idx], u[idx], t_max=dist[idx])
@@ -145,8 +161,17 @@ def _visibility(items: list[Item], points: np.ndarray, normals: np.ndarray, own:
     return vis / len(light_points)
 
 
-def shade(items: list[Item], origin: np.ndarray, dirs: np.ndarray, t: np.ndarray, item: np.ndarray,
-          face: np.ndarray, lighting, floor_bgr: np.ndarray, visibility=None):
+def shade(
+    items: list[Item],
+    origin: np.ndarray,
+    dirs: np.ndarray,
+    t: np.ndarray,
+    item: np.ndarray,
+    face: np.ndarray,
+    lighting,
+    floor_bgr: np.ndarray,
+    visibility=None,
+):
     """Colour (N, 3) float32 of the hit points of rays (only rows with ``item >= 0`` are valid)
     and the per-light visibility (N, n_lights) used.
 
@@ -183,8 +208,9 @@ def shade(items: list[Item], origin: np.ndarray, dirs: np.ndarray, t: np.ndarray
             vis = np.ones(len(hit)) if visibility is None else visibility[hit, k].astype(float)
             need = lit & ~np.isfinite(vis) if visibility is not None else lit  # NaN: not known, cast
             if need.any():
-                vis[need] = _visibility(items, pts[need], normals[need], own[need],
-                                        np.array(light.position_mm)[None, :])
+                vis[need] = _visibility(
+                    items, pts[need], normals[need], own[need], np.array(light.position_mm)[None, :]
+                )
             vis[~np.isfinite(vis)] = 1.0
             vis_out[hit, k] = vis
             e += direct * vis
@@ -196,5 +222,7 @@ def shade(items: list[Item], origin: np.ndarray, dirs: np.ndarray, t: np.ndarray
 def hulls_for_shadows(items: list[Item]) -> list[np.ndarray]:
     """Hull point sets of every solid (the arm too: its shadow is real); capsules as
     ``(p0, p1, radius)``, whose outline :func:`lighting.floor_shadow` finds per light sample."""
-    return [(it.prim.p0_mm, it.prim.p1_mm, it.prim.radius_mm) if isinstance(it.prim, Capsule) else hull_points(it.prim)
-            for it in items]
+    return [
+        (it.prim.p0_mm, it.prim.p1_mm, it.prim.radius_mm) if isinstance(it.prim, Capsule) else hull_points(it.prim)
+        for it in items
+    ]

@@ -53,8 +53,12 @@ def _floor_texture(seed: int, size_px: int = 1024) -> np.ndarray:
     # Stains: low-frequency noise.
     for scale, amp in ((64, 18.0), (16, 9.0), (4, 6.0)):
         small = rng.normal(0, 1, (size_px // scale + 2, size_px // scale + 2))
-        base += amp * cv2.resize(small, (size_px + 2 * scale, size_px + 2 * scale), interpolation=cv2.INTER_CUBIC)[
-            scale:scale + size_px, scale:scale + size_px]
+        base += (
+            amp
+            * cv2.resize(small, (size_px + 2 * scale, size_px + 2 * scale), interpolation=cv2.INTER_CUBIC)[
+                scale : scale + size_px, scale : scale + size_px
+            ]
+        )
     base += rng.normal(0, 5.0, base.shape)  # grain
     # Tiles of 500 mm (125 texels) with 8 mm grout lines, slightly different per tile.
     tile = 125
@@ -151,8 +155,9 @@ class Renderer:
             size = self._texture.shape[0]
             map_x = ((hit[:, 0] / self.TEXEL_MM) % size).reshape(h, w).astype(np.float32)
             map_y = ((hit[:, 1] / self.TEXEL_MM) % size).reshape(h, w).astype(np.float32)
-            self._floor_cache[index] = cv2.remap(self._texture, map_x, map_y, cv2.INTER_LINEAR,
-                                                 borderMode=cv2.BORDER_WRAP)
+            self._floor_cache[index] = cv2.remap(
+                self._texture, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP
+            )
         return self._floor_cache[index]
 
     # -- solids -----------------------------------------------------------------------------
@@ -203,8 +208,9 @@ class Renderer:
         for solid in list(scene.clutter) + list(scene.occluders):
             drawables.append((np.linalg.norm(solid.box.center_mm - c), "box", solid.box, solid.color_bgr))
         if scene.obstacle is not None:
-            drawables.append((np.linalg.norm(scene.obstacle.center_mm - c), "box", scene.obstacle,
-                              scene.obstacle_color_bgr))
+            drawables.append(
+                (np.linalg.norm(scene.obstacle.center_mm - c), "box", scene.obstacle, scene.obstacle_color_bgr)
+            )
         for capsule in scene.arm:
             mid = 0.5 * (capsule.p0_mm + capsule.p1_mm)
             drawables.append((np.linalg.norm(mid - c), "capsule", capsule, None))
@@ -244,8 +250,10 @@ class Renderer:
             if self._rt.extent is None:
                 hits = [self._geometry(i).hits for i in range(len(self.cameras))]
                 pts = np.vstack([h[np.isfinite(h[..., 0])] for h in hits])
-                self._rt.extent = (np.maximum(pts.min(axis=0) - 100.0, -8000.0),
-                                   np.minimum(pts.max(axis=0) + 100.0, 8000.0))
+                self._rt.extent = (
+                    np.maximum(pts.min(axis=0) - 100.0, -8000.0),
+                    np.minimum(pts.max(axis=0) + 100.0, 8000.0),
+                )
             lo, hi = self._rt.extent
             texel = self.TEXEL_MM
             x0, y0 = (np.floor(lo / texel) * texel).tolist()
@@ -298,8 +306,18 @@ class Renderer:
         """Per-scene work shared by the views and by frames of the same cell: compiled items and
         the floor shadows. Keyed by the identity of the scene's content (``dataclasses.replace``
         keeps it, so :func:`with_frame_effects` frames of one cell reuse it)."""
-        content = (scene.obstacle, scene.obstacle_color_bgr, scene.obstacle_material, scene.obstacles, scene.clutter,
-                   scene.occluders, scene.outside, scene.arm, scene.floor, scene.lighting)
+        content = (
+            scene.obstacle,
+            scene.obstacle_color_bgr,
+            scene.obstacle_material,
+            scene.obstacles,
+            scene.clutter,
+            scene.occluders,
+            scene.outside,
+            scene.arm,
+            scene.floor,
+            scene.lighting,
+        )
         key = tuple(id(c) for c in content)
         st = self._rt.scene_states.get(key)
         if st is not None:
@@ -437,8 +455,17 @@ class Renderer:
                 known = np.full((len(solid), n_lights), np.nan, np.float32)
                 same = i_buf.ravel()[solid] == vis_map_owner(vis_maps, index, h * w)[solid]
                 known[same] = vis_map[solid[same]]
-            col, vis = shade(items, g.origin, rays, t_buf.ravel()[solid], i_buf.ravel()[solid], f_buf.ravel()[solid],
-                             lighting, fmean, visibility=known)
+            col, vis = shade(
+                items,
+                g.origin,
+                rays,
+                t_buf.ravel()[solid],
+                i_buf.ravel()[solid],
+                f_buf.ravel()[solid],
+                lighting,
+                fmean,
+                visibility=known,
+            )
             if n_lights:
                 vis_map[solid] = vis
                 vis_map_owner(vis_maps, index, h * w)[solid] = i_buf.ravel()[solid]
@@ -469,8 +496,11 @@ class Renderer:
                 r0 = g.rays[ys, xs].astype(np.float64)
                 ru = g.ru[ys, xs].astype(np.float64)
                 rv = g.rv[ys, xs].astype(np.float64)
-                sub_rays = (r0[:, None, :] + (ox[None, :, None] + du) * ru[:, None, :]
-                            + (oy[None, :, None] + dv) * rv[:, None, :]).reshape(-1, 3)
+                sub_rays = (
+                    r0[:, None, :]
+                    + (ox[None, :, None] + du) * ru[:, None, :]
+                    + (oy[None, :, None] + dv) * rv[:, None, :]
+                ).reshape(-1, 3)
                 sub_x = np.repeat(xs, s * s)
                 sub_y = np.repeat(ys, s * s)
                 cand = []
@@ -521,9 +551,15 @@ class Renderer:
             ratio = np.ones(i_buf.shape, np.float32)
         on_floor = (category == FLOOR) & np.isfinite(g.hits[..., 0])
         ratio = np.where(on_floor, ratio, 1.0).astype(np.float32)
-        return ViewTruth(category=category, object_index=object_index, shadow_factor=ratio,
-                         shadow=on_floor & (ratio < 0.98), objects=tuple(objects), category_names=CATEGORY_NAMES,
-                         arm=category == ARM)
+        return ViewTruth(
+            category=category,
+            object_index=object_index,
+            shadow_factor=ratio,
+            shadow=on_floor & (ratio < 0.98),
+            objects=tuple(objects),
+            category_names=CATEGORY_NAMES,
+            arm=category == ARM,
+        )
 
     def _finish(self, img: np.ndarray) -> np.ndarray:
         o = self.options
@@ -639,8 +675,15 @@ class _CameraRays:
         hits = _floor_hits(origin, rays)
         hu, hv = np.gradient(hits, axis=1), np.gradient(hits, axis=0)
         footprint = np.sqrt(np.linalg.norm(hu, axis=2) * np.linalg.norm(hv, axis=2)).astype(np.float32)
-        arrays = [rays.astype(np.float32), ru.astype(np.float32), rv.astype(np.float32), hits, footprint,
-                  hu.astype(np.float32), hv.astype(np.float32)]
+        arrays = [
+            rays.astype(np.float32),
+            ru.astype(np.float32),
+            rv.astype(np.float32),
+            hits,
+            footprint,
+            hu.astype(np.float32),
+            hv.astype(np.float32),
+        ]
         for a in arrays:
             a.setflags(write=False)
         return cls(origin, *arrays)
@@ -704,6 +747,6 @@ def _differs_from_neighbours(a: np.ndarray, threshold: float | None = None) -> n
         for dx in (-1, 0, 1):
             if dx == 0 and dy == 0:
                 continue
-            nb = p[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
+            nb = p[1 + dy : 1 + dy + h, 1 + dx : 1 + dx + w]
             out |= (nb != a) if threshold is None else (np.abs(nb - a) > threshold)
     return out

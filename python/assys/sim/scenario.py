@@ -47,8 +47,14 @@ class BoxScript:
     removal ``remove_after_s`` after the robot first finished an alternative path.
     """
 
-    def __init__(self, final: Box = DEMO_BOX, drag_mm: float = 900.0, drag_s: float = 2.0,
-                 enter_when_y_mm: float = 300.0, remove_after_s: float = 0.5):
+    def __init__(
+        self,
+        final: Box = DEMO_BOX,
+        drag_mm: float = 900.0,
+        drag_s: float = 2.0,
+        enter_when_y_mm: float = 300.0,
+        remove_after_s: float = 0.5,
+    ):
         self.final = final
         self.drag_mm, self.drag_s = float(drag_mm), float(drag_s)
         self.enter_when_y_mm = float(enter_when_y_mm)
@@ -103,8 +109,15 @@ class DemoCell:
         Renderer seed.
     """
 
-    def __init__(self, fps: float = 10.0, regular_speed_mm_s: float = 250.0, tool: Tool = Tool(150.0, 25.0),
-                 seed: int = 0, script: Optional[BoxScript] = None, jpeg_quality: int = 85):
+    def __init__(
+        self,
+        fps: float = 10.0,
+        regular_speed_mm_s: float = 250.0,
+        tool: Tool = Tool(150.0, 25.0),
+        seed: int = 0,
+        script: Optional[BoxScript] = None,
+        jpeg_quality: int = 85,
+    ):
         self.fps = float(fps)
         self.tool = tool
         self.seed = seed
@@ -133,13 +146,15 @@ class DemoCell:
             arm = controller.kinematics.link_segments(controller.joints())
             scene = CellScene(obstacle=script.obstacle_at(t)).with_arm(arm)
             return renderer[0].render(scene, index)
+
         return frame
 
     def start(self) -> "DemoCell":
         self.controller.start()
         for i, cam in enumerate(self.calibration.cameras):
-            self.cameras.append(VirtualAxisCamera(self._source(i), fps=self.fps, name=cam.name,
-                                                  quality=self._quality).start())
+            self.cameras.append(
+                VirtualAxisCamera(self._source(i), fps=self.fps, name=cam.name, quality=self._quality).start()
+            )
         self._monitor = threading.Thread(target=self._watch_truth, name="demo-truth", daemon=True)
         self._monitor.start()
         return self
@@ -162,8 +177,15 @@ class DemoCell:
     def urls(self) -> list:
         return [c.url("mjpg") for c in self.cameras]
 
-    def make_supervisor(self, log_path=None, config=None, perception=None, avoidance=None,
-                        config_problem=None, sync_tolerance_s: Optional[float] = None):
+    def make_supervisor(
+        self,
+        log_path=None,
+        config=None,
+        perception=None,
+        avoidance=None,
+        config_problem=None,
+        sync_tolerance_s: Optional[float] = None,
+    ):
         """A :class:`Supervisor` wired to this cell through HTTP and TCP only."""
         from ..avoidance import AvoidanceConfig
         from ..cameras import MjpegCamera, SyncedRig
@@ -181,13 +203,24 @@ class DemoCell:
         # loaded machine can starve all three cameras for a few hundred ms (that is a FAULT too).
         rig = SyncedRig(cameras, sync_tolerance_s=sync_tolerance_s or 0.6 * period, max_age_s=4.0 * period)
         link = AssysLink(port=self.controller.ports["assys"], timeout_s=2.0)
-        config = config or SupervisorConfig(frame_timeout_s=4.0 * period,
-                                            # the virtual cameras' picture-number label
-                                            ignore_px=((0, 0, 240, 24),))
-        return Supervisor(rig, self.calibration, link, self.controller.regular_program, config=config,
-                          perception=perception or PerceptionConfig(), avoidance=avoidance or AvoidanceConfig(),
-                          tool=self.tool, kinematics=self.controller.kinematics, log_path=log_path,
-                          config_problem=config_problem)
+        config = config or SupervisorConfig(
+            frame_timeout_s=4.0 * period,
+            # the virtual cameras' picture-number label
+            ignore_px=((0, 0, 240, 24),),
+        )
+        return Supervisor(
+            rig,
+            self.calibration,
+            link,
+            self.controller.regular_program,
+            config=config,
+            perception=perception or PerceptionConfig(),
+            avoidance=avoidance or AvoidanceConfig(),
+            tool=self.tool,
+            kinematics=self.controller.kinematics,
+            log_path=log_path,
+            config_problem=config_problem,
+        )
 
     # -- truth ----------------------------------------------------------------------------
     def _watch_truth(self) -> None:

@@ -70,8 +70,9 @@ def _volume(volume_min_mm, volume_max_mm):
     return lo, hi
 
 
-def random_floor(rng: np.random.Generator, lines_probability: float = 0.6, volume_min_mm=None,
-                 volume_max_mm=None) -> Floor:
+def random_floor(
+    rng: np.random.Generator, lines_probability: float = 0.6, volume_min_mm=None, volume_max_mm=None
+) -> Floor:
     """Tiles, stone, asphalt or a light floor, with 0-2 painted lines crossing the volume."""
     lo, hi = _volume(volume_min_mm, volume_max_mm)
     kind = str(rng.choice(["tiles", "stone", "asphalt", "light"], p=[0.3, 0.3, 0.15, 0.25]))
@@ -108,17 +109,33 @@ def _jitter(rng: np.random.Generator, n_views: int, max_px: float = 0.5) -> np.n
     return np.column_stack([r * np.cos(a), r * np.sin(a)])
 
 
-def with_frame_effects(scene: CellScene, rng: np.random.Generator, n_views: int = 3, exposure: bool = True,
-                       jitter: bool = True, gain_range=(0.75, 1.3)) -> CellScene:
+def with_frame_effects(
+    scene: CellScene,
+    rng: np.random.Generator,
+    n_views: int = 3,
+    exposure: bool = True,
+    jitter: bool = True,
+    gain_range=(0.75, 1.3),
+) -> CellScene:
     """The same cell as another frame: new exposure (gain, white balance, smooth field) and new
     sub-pixel jitter (|shift| <= 0.5 px) per view."""
-    return replace(scene,
-                   exposure=tuple(random_exposure(rng, gain_range) for _ in range(n_views)) if exposure else None,
-                   jitter_px=_jitter(rng, n_views) if jitter else None)
+    return replace(
+        scene,
+        exposure=tuple(random_exposure(rng, gain_range) for _ in range(n_views)) if exposure else None,
+        jitter_px=_jitter(rng, n_views) if jitter else None,
+    )
 
 
-def detection_scene(rng: np.random.Generator, diameter_mm=None, colour=None, height_range_mm=(300.0, 1800.0),
-                    volume_min_mm=None, volume_max_mm=None, effects: bool = True, n_views: int = 3) -> CellScene:
+def detection_scene(
+    rng: np.random.Generator,
+    diameter_mm=None,
+    colour=None,
+    height_range_mm=(300.0, 1800.0),
+    volume_min_mm=None,
+    volume_max_mm=None,
+    effects: bool = True,
+    n_views: int = 3,
+) -> CellScene:
     """A cylinder test piece standing anywhere in the guarded volume (its footprint inside it).
 
     Parameters
@@ -138,7 +155,9 @@ def detection_scene(rng: np.random.Generator, diameter_mm=None, colour=None, hei
     piece = cylinder_obstacle(x, y, d, h, flat(TEST_PIECE_COLOURS[name]))
     scene = CellScene(obstacles=(piece,))
     if effects:
-        scene = replace(scene, floor=random_floor(rng, volume_min_mm=lo, volume_max_mm=hi), lighting=random_lighting(rng))
+        scene = replace(
+            scene, floor=random_floor(rng, volume_min_mm=lo, volume_max_mm=hi), lighting=random_lighting(rng)
+        )
         scene = with_frame_effects(scene, rng, n_views)
     return scene
 
@@ -158,15 +177,25 @@ def _outside_caster(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray):
         out = np.array([0.0, sgn])
     yaw = float(np.degrees(np.arctan2(-out[1], -out[0])))
     if rng.random() < 0.6:
-        thing = person(pos[0], pos[1], yaw + float(rng.uniform(-40, 40)), float(rng.uniform(1550, 1950)),
-                       flat(CLOTHES_BGR[int(rng.integers(len(CLOTHES_BGR)))]), flat((120, 150, 200)),
-                       arms_out=float(rng.uniform(0, 0.6)))
+        thing = person(
+            pos[0],
+            pos[1],
+            yaw + float(rng.uniform(-40, 40)),
+            float(rng.uniform(1550, 1950)),
+            flat(CLOTHES_BGR[int(rng.integers(len(CLOTHES_BGR)))]),
+            flat((120, 150, 200)),
+            arms_out=float(rng.uniform(0, 0.6)),
+        )
     else:
         depth = 400.0
         centre = pos + out * (depth / 2)  # the shelf stands entirely beyond the gap
-        thing = shelf(centre[0], centre[1], 90.0 if side == 0 else 0.0,  # width along the volume's edge
-                      (float(rng.uniform(800, 1600)), depth, float(rng.uniform(1400, 2200))),
-                      flat((float(rng.uniform(60, 160)),) * 3))
+        thing = shelf(
+            centre[0],
+            centre[1],
+            90.0 if side == 0 else 0.0,  # width along the volume's edge
+            (float(rng.uniform(800, 1600)), depth, float(rng.uniform(1400, 2200))),
+            flat((float(rng.uniform(60, 160)),) * 3),
+        )
     # keep it out of the volume (arms, a wide shelf at a corner): move it further out until clear
     for _ in range(100):
         t_lo, t_hi = thing.aabb()
@@ -177,8 +206,9 @@ def _outside_caster(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray):
     # the lamp stands further out, so the shadow falls inwards
     lamp_xy = pos + out * float(rng.uniform(900, 2500)) + np.array([-out[1], out[0]]) * float(rng.uniform(-800, 800))
     size = (0.0, 0.0) if rng.random() < 0.5 else (float(rng.uniform(300, 900)),) * 2
-    lamp = Light((float(lamp_xy[0]), float(lamp_xy[1]), float(rng.uniform(2400, 3600))), float(rng.uniform(0.7, 1.3)),
-                 size)
+    lamp = Light(
+        (float(lamp_xy[0]), float(lamp_xy[1]), float(rng.uniform(2400, 3600))), float(rng.uniform(0.7, 1.3)), size
+    )
     return thing, lamp
 
 
@@ -196,8 +226,9 @@ def _shifted(prim, dxy):
     return Prism(prim.polygon_xy_mm + dxy, prim.z0_mm, prim.z1_mm)
 
 
-def empty_scene(rng: np.random.Generator, volume_min_mm=None, volume_max_mm=None, n_outside=None,
-                n_views: int = 3) -> CellScene:
+def empty_scene(
+    rng: np.random.Generator, volume_min_mm=None, volume_max_mm=None, n_outside=None, n_views: int = 3
+) -> CellScene:
     """An empty guarded volume: random floor and lamps, one or two things outside the volume
     throwing shadows into it, exposure changes and jitter."""
     lo, hi = _volume(volume_min_mm, volume_max_mm)
@@ -209,8 +240,11 @@ def empty_scene(rng: np.random.Generator, volume_min_mm=None, volume_max_mm=None
         lamps.append(lamp)
     if rng.random() < 0.5:
         lamps += list(random_lighting(rng, 1).lights)
-    scene = CellScene(outside=tuple(things), floor=random_floor(rng, volume_min_mm=lo, volume_max_mm=hi),
-                      lighting=Lighting(tuple(lamps), float(rng.uniform(0.5, 1.5))))
+    scene = CellScene(
+        outside=tuple(things),
+        floor=random_floor(rng, volume_min_mm=lo, volume_max_mm=hi),
+        lighting=Lighting(tuple(lamps), float(rng.uniform(0.5, 1.5))),
+    )
     return with_frame_effects(scene, rng, n_views)
 
 
@@ -219,8 +253,15 @@ def box_material(name: str, size_mm=(300.0, 300.0, 300.0), seed: int = 0) -> Mat
     "blue", "cardboard_plain" (flat brown), "cardboard" (textured), "cardboard+tape",
     "cardboard+label", "cardboard+tape+label" (the issue's failing case: a 50 mm tape strip
     across the top and a 110 x 75 mm label off-centre)."""
-    flat_colours = {"foam": FOAM_BGR, "floor": FLOOR_GREY, "dark": DARK_BGR, "white": WHITE_BGR,
-                    "light_grey": LIGHT_GREY_BGR, "blue": BLUE_BGR, "cardboard_plain": CARDBOARD_BGR}
+    flat_colours = {
+        "foam": FOAM_BGR,
+        "floor": FLOOR_GREY,
+        "dark": DARK_BGR,
+        "white": WHITE_BGR,
+        "light_grey": LIGHT_GREY_BGR,
+        "blue": BLUE_BGR,
+        "cardboard_plain": CARDBOARD_BGR,
+    }
     if name in flat_colours:
         return flat(flat_colours[name])
     if name not in ("cardboard", "cardboard+tape", "cardboard+label", "cardboard+tape+label"):
@@ -234,16 +275,34 @@ def box_material(name: str, size_mm=(300.0, 300.0, 300.0), seed: int = 0) -> Mat
     return cardboard_box(seed, tape, labels)
 
 
-BOX_MATERIAL_NAMES = ("foam", "floor", "dark", "white", "light_grey", "blue", "cardboard_plain", "cardboard",
-                      "cardboard+tape", "cardboard+label", "cardboard+tape+label")
+BOX_MATERIAL_NAMES = (
+    "foam",
+    "floor",
+    "dark",
+    "white",
+    "light_grey",
+    "blue",
+    "cardboard_plain",
+    "cardboard",
+    "cardboard+tape",
+    "cardboard+label",
+    "cardboard+tape+label",
+)
 
 
 def _random_box_material(rng: np.random.Generator, size_mm) -> tuple[Material, str]:
     r = rng.random()
     if r < 0.45:
         seed = int(rng.integers(0, 1000))
-        tape = Tape(float(rng.uniform(40, 75)), offset_mm=float(rng.uniform(-0.1, 0.1) * size_mm[1]),
-                    down_sides_mm=float(rng.uniform(40, 120))) if rng.random() < 0.85 else None
+        tape = (
+            Tape(
+                float(rng.uniform(40, 75)),
+                offset_mm=float(rng.uniform(-0.1, 0.1) * size_mm[1]),
+                down_sides_mm=float(rng.uniform(40, 120)),
+            )
+            if rng.random() < 0.85
+            else None
+        )
         labels = ()
         if rng.random() < 0.6:
             w, h = float(rng.uniform(60, 0.5 * size_mm[0] + 30)), float(rng.uniform(40, 0.4 * size_mm[1] + 25))
@@ -252,8 +311,15 @@ def _random_box_material(rng: np.random.Generator, size_mm) -> tuple[Material, s
             labels = (Label((cx, cy), (w, h), float(rng.uniform(-15, 15)), seed=seed),)
         name = "cardboard" + ("+tape" if tape else "") + ("+label" if labels else "")
         return cardboard_box(seed, tape, labels), name
-    colours = {"foam": FOAM_BGR, "floor": FLOOR_GREY, "dark": DARK_BGR, "white": WHITE_BGR, "blue": BLUE_BGR,
-               "cardboard_plain": CARDBOARD_BGR, "light_grey": LIGHT_GREY_BGR}
+    colours = {
+        "foam": FOAM_BGR,
+        "floor": FLOOR_GREY,
+        "dark": DARK_BGR,
+        "white": WHITE_BGR,
+        "blue": BLUE_BGR,
+        "cardboard_plain": CARDBOARD_BGR,
+        "light_grey": LIGHT_GREY_BGR,
+    }
     name = str(rng.choice(list(colours)))
     return flat(colours[name]), name
 
@@ -267,15 +333,31 @@ def _non_box(rng: np.random.Generator, lo, hi, kind: str) -> Obstacle:
     if kind == "cylinder":
         return cylinder_obstacle(x, y, float(rng.uniform(70, 400)), float(rng.uniform(200, 1500)), mat)
     if kind == "l_shape":
-        return l_shape(x, y, yaw, float(rng.uniform(400, 800)), float(rng.uniform(300, 600)),
-                       float(rng.uniform(120, 250)), float(rng.uniform(200, 700)), mat)
+        return l_shape(
+            x,
+            y,
+            yaw,
+            float(rng.uniform(400, 800)),
+            float(rng.uniform(300, 600)),
+            float(rng.uniform(120, 250)),
+            float(rng.uniform(200, 700)),
+            mat,
+        )
     if kind == "table":
         top = (float(rng.uniform(600, 1000)), float(rng.uniform(400, 700)))
-        return table(x, y, yaw, top, float(rng.uniform(600, 900)), overhang_mm=float(rng.uniform(40, 150)),
-                     material=mat)
+        return table(
+            x, y, yaw, top, float(rng.uniform(600, 900)), overhang_mm=float(rng.uniform(40, 150)), material=mat
+        )
     if kind == "person":
-        return person(x, y, yaw, float(rng.uniform(1550, 1950)), flat(CLOTHES_BGR[int(rng.integers(len(CLOTHES_BGR)))]),
-                      flat((120, 150, 200)), arms_out=float(rng.uniform(0, 0.8)))
+        return person(
+            x,
+            y,
+            yaw,
+            float(rng.uniform(1550, 1950)),
+            flat(CLOTHES_BGR[int(rng.integers(len(CLOTHES_BGR)))]),
+            flat((120, 150, 200)),
+            arms_out=float(rng.uniform(0, 0.8)),
+        )
     # prism: a random convex polygon (a wedge, a hexagonal crate)
     k = int(rng.integers(3, 8))
     ang = np.sort(rng.uniform(0, 2 * np.pi, k))
@@ -315,17 +397,30 @@ def random_arm(rng: np.random.Generator, obstacles=(), clearance_mm: float = 150
             inside.append(np.asarray(aabb(prim)).reshape(2, 3))
     pts = np.vstack(inside) if inside else np.zeros((0, 3))
     for _ in range(tries):
-        joints = [rng.uniform(-70, 70), rng.uniform(-30, 45), rng.uniform(-40, 40), rng.uniform(-180, 180),
-                  rng.uniform(-120, 120), rng.uniform(-180, 180)]
+        joints = [
+            rng.uniform(-70, 70),
+            rng.uniform(-30, 45),
+            rng.uniform(-40, 40),
+            rng.uniform(-180, 180),
+            rng.uniform(-120, 120),
+            rng.uniform(-180, 180),
+        ]
         caps = [Capsule(p0, p1, r) for p0, p1, r in link_segments(joints)]
         if len(pts) == 0 or not any(contains(c, pts, clearance_mm).any() for c in caps):
             return tuple(caps)
     return None
 
 
-def mixed_scene(rng: np.random.Generator, non_box_probability: float = 0.35, n_obstacles=None,
-                volume_min_mm=None, volume_max_mm=None, outside_probability: float = 0.3,
-                n_views: int = 3, arm_probability: float = 0.0) -> CellScene:
+def mixed_scene(
+    rng: np.random.Generator,
+    non_box_probability: float = 0.35,
+    n_obstacles=None,
+    volume_min_mm=None,
+    volume_max_mm=None,
+    outside_probability: float = 0.3,
+    n_views: int = 3,
+    arm_probability: float = 0.0,
+) -> CellScene:
     """One to three obstacles with every effect (see the module docstring).
 
     The first box (if any) is ``scene.obstacle`` with ``scene.obstacle_material`` (so the
@@ -362,10 +457,14 @@ def mixed_scene(rng: np.random.Generator, non_box_probability: float = 0.35, n_o
         outside, extra_lamps = (thing,), (lamp,)
     lighting = random_lighting(rng)
     lighting = Lighting(lighting.lights + extra_lamps, lighting.ambient)
-    scene = CellScene(obstacle=first_box.parts[0] if first_box else None,
-                      obstacle_material=first_box.materials[0] if first_box else None,
-                      obstacles=tuple(placed), outside=outside,
-                      floor=random_floor(rng, volume_min_mm=lo, volume_max_mm=hi), lighting=lighting)
+    scene = CellScene(
+        obstacle=first_box.parts[0] if first_box else None,
+        obstacle_material=first_box.materials[0] if first_box else None,
+        obstacles=tuple(placed),
+        outside=outside,
+        floor=random_floor(rng, volume_min_mm=lo, volume_max_mm=hi),
+        lighting=lighting,
+    )
     scene = with_frame_effects(scene, rng, n_views)
     if arm_probability > 0 and rng.random() < arm_probability:
         arm = random_arm(rng, ([first_box] if first_box else []) + placed)

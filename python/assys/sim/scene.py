@@ -90,8 +90,15 @@ class CellScene:
     @property
     def uses_raytracer(self) -> bool:
         """Whether any of the newer effects is set (the scene is then ray cast)."""
-        return bool(self.obstacle_material is not None or self.obstacles or self.outside or self.floor is not None
-                    or self.lighting is not None or self.exposure is not None or self.jitter_px is not None)
+        return bool(
+            self.obstacle_material is not None
+            or self.obstacles
+            or self.outside
+            or self.floor is not None
+            or self.lighting is not None
+            or self.exposure is not None
+            or self.jitter_px is not None
+        )
 
     def background(self) -> "CellScene":
         """The same cell without its obstacles and arm: what the cameras learn as empty (clutter,
@@ -157,8 +164,15 @@ class ObstacleMotion:
         return self.base.with_obstacle(self.obstacle_at(t_s))
 
 
-def random_scene(rng: np.random.Generator, size_range_mm=(150.0, 500.0), height_range_mm=(150.0, 500.0),
-                 n_clutter: int = 0, occluder_corner=None, rig=None, light_gain_range=(0.85, 1.15)) -> CellScene:
+def random_scene(
+    rng: np.random.Generator,
+    size_range_mm=(150.0, 500.0),
+    height_range_mm=(150.0, 500.0),
+    n_clutter: int = 0,
+    occluder_corner=None,
+    rig=None,
+    light_gain_range=(0.85, 1.15),
+) -> CellScene:
     """A random obstacle anywhere in the obstacle region, with optional clutter and an occluder.
 
     Parameters
@@ -199,8 +213,16 @@ def _pole_hiding(camera, point_world: np.ndarray, radius_mm: float = 35.0) -> Bo
     return Box(p, [2 * radius_mm, 2 * radius_mm, 2 * radius_mm], 0.0)
 
 
-_SUITE_NAMES = ("detection_scene", "empty_scene", "mixed_scene", "detection_suite", "empty_suite", "mixed_suite",
-                "with_frame_effects", "box_material")
+_SUITE_NAMES = (
+    "detection_scene",
+    "empty_scene",
+    "mixed_scene",
+    "detection_suite",
+    "empty_suite",
+    "mixed_suite",
+    "with_frame_effects",
+    "box_material",
+)
 
 
 def __getattr__(name):

@@ -15,7 +15,7 @@ an L-shape is two boxes, a table a top on four legs, a person a set of capsules.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence, Union
+from typing import Union
 
 import numpy as np
 
@@ -74,8 +74,9 @@ class Cylinder:
         if c.shape != (2,) or not np.all(np.isfinite(c)):
             raise ValueError(f"Cylinder centre must be 2 finite values (x, y) mm, got {self.center_xy_mm!r}")
         if not self.radius_mm > 0 or not self.z1_mm > self.z0_mm:
-            raise ValueError(f"Cylinder needs radius > 0 and z1 > z0, got r={self.radius_mm}, "
-                             f"z0={self.z0_mm}, z1={self.z1_mm}")
+            raise ValueError(
+                f"Cylinder needs radius > 0 and z1 > z0, got r={self.radius_mm}, z0={self.z0_mm}, z1={self.z1_mm}"
+            )
         object.__setattr__(self, "center_xy_mm", c)
 
     @classmethod
@@ -119,8 +120,12 @@ def _planes(prim) -> tuple[np.ndarray, np.ndarray]:
     if isinstance(prim, Box):
         R = rot_z(prim.yaw_deg)
         local = np.array([[0, 0, -1], [0, 0, 1], [0, -1, 0], [1, 0, 0], [0, 1, 0], [-1, 0, 0]], float)
-        half = np.array([prim.size_mm[2], prim.size_mm[2], prim.size_mm[1], prim.size_mm[0],
-                         prim.size_mm[1], prim.size_mm[0]]) / 2.0
+        half = (
+            np.array(
+                [prim.size_mm[2], prim.size_mm[2], prim.size_mm[1], prim.size_mm[0], prim.size_mm[1], prim.size_mm[0]]
+            )
+            / 2.0
+        )
         n = local @ R.T
         return n, n @ prim.center_mm + half
     p = prim.polygon_xy_mm
@@ -150,8 +155,11 @@ def contains(prim: Primitive, points_world, margin_mm: float = 0.0) -> np.ndarra
         return np.all(pts @ n.T <= d + margin_mm, axis=1)
     if isinstance(prim, Cylinder):
         r2 = np.sum((pts[:, :2] - prim.center_xy_mm) ** 2, axis=1)
-        return ((r2 <= (prim.radius_mm + margin_mm) ** 2) & (pts[:, 2] >= prim.z0_mm - margin_mm)
-                & (pts[:, 2] <= prim.z1_mm + margin_mm))
+        return (
+            (r2 <= (prim.radius_mm + margin_mm) ** 2)
+            & (pts[:, 2] >= prim.z0_mm - margin_mm)
+            & (pts[:, 2] <= prim.z1_mm + margin_mm)
+        )
     if isinstance(prim, Capsule):
         s = _segment_param(pts, prim)
         q = prim.p0_mm + s[:, None] * (prim.p1_mm - prim.p0_mm)
@@ -180,7 +188,7 @@ def aabb(prim: Primitive) -> tuple[np.ndarray, np.ndarray]:
 def _fibonacci_sphere(n: int) -> np.ndarray:
     i = np.arange(n) + 0.5
     z = 1.0 - 2.0 * i / n
-    phi = np.pi * (1.0 + 5 ** 0.5) * i
+    phi = np.pi * (1.0 + 5**0.5) * i
     r = np.sqrt(1.0 - z * z)
     return np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
 
@@ -196,13 +204,15 @@ def hull_points(prim: Primitive) -> np.ndarray:
         return prim.corners()
     if isinstance(prim, Prism):
         p = prim.polygon_xy_mm
-        return np.vstack([np.column_stack([p, np.full(len(p), prim.z0_mm)]),
-                          np.column_stack([p, np.full(len(p), prim.z1_mm)])])
+        return np.vstack(
+            [np.column_stack([p, np.full(len(p), prim.z0_mm)]), np.column_stack([p, np.full(len(p), prim.z1_mm)])]
+        )
     if isinstance(prim, Cylinder):
         r = prim.radius_mm / np.cos(np.pi / len(_CIRCLE))
         xy = np.column_stack([_CIRCLE.real, _CIRCLE.imag]) * r + prim.center_xy_mm
-        return np.vstack([np.column_stack([xy, np.full(len(xy), prim.z0_mm)]),
-                          np.column_stack([xy, np.full(len(xy), prim.z1_mm)])])
+        return np.vstack(
+            [np.column_stack([xy, np.full(len(xy), prim.z0_mm)]), np.column_stack([xy, np.full(len(xy), prim.z1_mm)])]
+        )
     if isinstance(prim, Capsule):
         s = _SPHERE * (prim.radius_mm * 1.04)  # 96 points: the hull's faces cut < 4 % of the radius
         return np.vstack([prim.p0_mm + s, prim.p1_mm + s])
@@ -234,10 +244,10 @@ def volume_mm3(prim: Primitive) -> float:
         area = 0.5 * abs(np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1]))
         return float(area * (prim.z1_mm - prim.z0_mm))
     if isinstance(prim, Cylinder):
-        return float(np.pi * prim.radius_mm ** 2 * (prim.z1_mm - prim.z0_mm))
+        return float(np.pi * prim.radius_mm**2 * (prim.z1_mm - prim.z0_mm))
     if isinstance(prim, Capsule):
         r = prim.radius_mm
-        return float(np.pi * r * r * np.linalg.norm(prim.p1_mm - prim.p0_mm) + 4.0 / 3.0 * np.pi * r ** 3)
+        return float(np.pi * r * r * np.linalg.norm(prim.p1_mm - prim.p0_mm) + 4.0 / 3.0 * np.pi * r**3)
     raise TypeError(f"not a primitive: {type(prim).__name__}")
 
 
@@ -274,12 +284,12 @@ def intersect(prim: Primitive, origin: np.ndarray, dirs: np.ndarray, t_max=None)
             miss = np.any((a == 0) & (b < 0), axis=0) | (t_in > t_out) | (t_in <= 0)
             t = np.where(miss, np.inf, t_in)
         elif isinstance(prim, Cylinder):
-            oc = (o[..., :2] - prim.center_xy_mm)
+            oc = o[..., :2] - prim.center_xy_mm
             vx, vy = v[:, 0], v[:, 1]
             ox, oy = (oc[:, 0], oc[:, 1]) if o.ndim == 2 else (oc[0], oc[1])
             qa = vx * vx + vy * vy
             qb = ox * vx + oy * vy
-            qc = ox * ox + oy * oy - prim.radius_mm ** 2
+            qc = ox * ox + oy * oy - prim.radius_mm**2
             disc = qb * qb - qa * qc
             sq = np.sqrt(np.maximum(disc, 0.0))
             vertical = qa < 1e-18
@@ -380,8 +390,7 @@ def surface_uv(prim: Primitive, points: np.ndarray, face: np.ndarray) -> np.ndar
         return np.column_stack([pts[:, 0] + pts[:, 1] * 0.3, np.where(face <= 1, pts[:, 1], pts[:, 2])])
     if isinstance(prim, Cylinder):
         d = pts[:, :2] - prim.center_xy_mm
-        return np.column_stack([np.arctan2(d[:, 1], d[:, 0]) * prim.radius_mm,
-                                np.where(face == 0, pts[:, 2], d[:, 1])])
+        return np.column_stack([np.arctan2(d[:, 1], d[:, 0]) * prim.radius_mm, np.where(face == 0, pts[:, 2], d[:, 1])])
     if isinstance(prim, Capsule):
         d = pts - prim.p0_mm
         return np.column_stack([np.arctan2(d[:, 1], d[:, 0]) * prim.radius_mm, pts[:, 2]])
@@ -478,8 +487,16 @@ def _local_to_world(x, y, yaw_deg, local_xy):
     return np.asarray(local_xy, float) @ R.T + [x, y]
 
 
-def l_shape(x_mm: float, y_mm: float, yaw_deg: float, long_mm: float = 600.0, short_mm: float = 400.0,
-            width_mm: float = 200.0, height_mm: float = 400.0, material=None) -> Obstacle:
+def l_shape(
+    x_mm: float,
+    y_mm: float,
+    yaw_deg: float,
+    long_mm: float = 600.0,
+    short_mm: float = 400.0,
+    width_mm: float = 200.0,
+    height_mm: float = 400.0,
+    material=None,
+) -> Obstacle:
     """Two boxes forming an L in the xy plane: a ``long x width`` bar and a ``width x short`` bar
     at its -x end, overlapping in the corner square; (x, y) is the long bar's centre."""
     a_c = _local_to_world(x_mm, y_mm, yaw_deg, [0.0, 0.0])
@@ -490,9 +507,18 @@ def l_shape(x_mm: float, y_mm: float, yaw_deg: float, long_mm: float = 600.0, sh
     return Obstacle((a, b), (_mat(material),), "l_shape")
 
 
-def table(x_mm: float, y_mm: float, yaw_deg: float, top_mm=(1000.0, 600.0), height_mm: float = 750.0,
-          top_thickness_mm: float = 40.0, leg_mm: float = 50.0, overhang_mm: float = 100.0,
-          material=None, leg_material=None) -> Obstacle:
+def table(
+    x_mm: float,
+    y_mm: float,
+    yaw_deg: float,
+    top_mm=(1000.0, 600.0),
+    height_mm: float = 750.0,
+    top_thickness_mm: float = 40.0,
+    leg_mm: float = 50.0,
+    overhang_mm: float = 100.0,
+    material=None,
+    leg_material=None,
+) -> Obstacle:
     """A table: a top of ``top_mm`` (x, y) on four square legs set in by ``overhang_mm``."""
     tx, ty = top_mm
     top_c = np.array([x_mm, y_mm, height_mm - top_thickness_mm / 2.0])
@@ -501,16 +527,27 @@ def table(x_mm: float, y_mm: float, yaw_deg: float, top_mm=(1000.0, 600.0), heig
     leg_h = height_mm - top_thickness_mm
     for sx in (-1, 1):
         for sy in (-1, 1):
-            c = _local_to_world(x_mm, y_mm, yaw_deg, [sx * (tx / 2 - overhang_mm - leg_mm / 2),
-                                                      sy * (ty / 2 - overhang_mm - leg_mm / 2)])
+            c = _local_to_world(
+                x_mm,
+                y_mm,
+                yaw_deg,
+                [sx * (tx / 2 - overhang_mm - leg_mm / 2), sy * (ty / 2 - overhang_mm - leg_mm / 2)],
+            )
             legs.append(Box.on_floor(c[0], c[1], (leg_mm, leg_mm, leg_h), yaw_deg))
     m = _mat(material)
     lm = leg_material if leg_material is not None else m
     return Obstacle((top, *legs), (m, lm, lm, lm, lm), "table")
 
 
-def person(x_mm: float, y_mm: float, yaw_deg: float = 0.0, height_mm: float = 1750.0, material=None,
-           skin_material=None, arms_out: float = 0.0) -> Obstacle:
+def person(
+    x_mm: float,
+    y_mm: float,
+    yaw_deg: float = 0.0,
+    height_mm: float = 1750.0,
+    material=None,
+    skin_material=None,
+    arms_out: float = 0.0,
+) -> Obstacle:
     """A standing person of capsules: two legs, a torso (two capsules side by side), two arms,
     a neck-less head (a sphere); facing the local +x direction. ``arms_out`` in [0, 1] lifts the
     arms sideways (0 = hanging)."""

@@ -33,8 +33,15 @@ class MovingSquare:
         Seed of the background texture (fixed, so JPEG sizes are realistic and repeatable).
     """
 
-    def __init__(self, width: int = 640, height: int = 480, side_px: int = 60,
-                 period_s: float = 4.0, phase: float = 0.0, seed: int = 0):
+    def __init__(
+        self,
+        width: int = 640,
+        height: int = 480,
+        side_px: int = 60,
+        period_s: float = 4.0,
+        phase: float = 0.0,
+        seed: int = 0,
+    ):
         if width < 4 * side_px or height < 4 * side_px or side_px < 4:
             raise ValueError(f"picture {width}x{height} too small for a {side_px} px square")
         if period_s <= 0:
@@ -51,8 +58,7 @@ class MovingSquare:
     def center_px(self, t: float) -> Tuple[float, float]:
         """Exact centre (x right, y down) of the square at time ``t``, pixels."""
         angle = 2.0 * math.pi * (t / self.period_s + self.phase)
-        return (self.width / 2 + self._radius * math.cos(angle),
-                self.height / 2 + self._radius * math.sin(angle))
+        return (self.width / 2 + self._radius * math.cos(angle), self.height / 2 + self._radius * math.sin(angle))
 
     def frame(self, t: float) -> np.ndarray:
         """Render the scene at time ``t``; shape (height, width, 3), uint8, BGR."""
@@ -61,7 +67,7 @@ class MovingSquare:
         half = self.side_px / 2
         # Sub-pixel-free square: integer corners round the exact centre; error <= 0.5 px.
         x0, y0 = int(round(cx - half)), int(round(cy - half))
-        image[y0:y0 + self.side_px, x0:x0 + self.side_px] = 255
+        image[y0 : y0 + self.side_px, x0 : x0 + self.side_px] = 255
         return image
 
     __call__ = frame

@@ -36,10 +36,12 @@ __all__ = [
     "VirtualArm",
 ]
 
-DEFAULT_REGULAR_PROGRAM = np.array([
-    [800.0, -500.0, 400.0, 180.0, 0.0, 0.0],
-    [800.0, 500.0, 400.0, 180.0, 0.0, 0.0],
-])
+DEFAULT_REGULAR_PROGRAM = np.array(
+    [
+        [800.0, -500.0, 400.0, 180.0, 0.0, 0.0],
+        [800.0, 500.0, 400.0, 180.0, 0.0, 0.0],
+    ]
+)
 """The chapter's left-right sweep over the table, tool pointing down (mm, deg)."""
 
 LINE_CHECK_STEP_MM = 100.0
@@ -111,10 +113,18 @@ class VirtualArm:
     engine : MotionEngine
     """
 
-    def __init__(self, regular_program=DEFAULT_REGULAR_PROGRAM, regular_speed_mm_s: float = 250.0,
-                 kinematics: ArmKinematics | None = None, workspace_min_mm=(-1500.0, -1500.0, 0.0),
-                 workspace_max_mm=(1500.0, 1500.0, 1800.0), accel_mm_s2: float = 2000.0,
-                 hold_decel_mm_s2: float = 5000.0, max_speed_mm_s: float = 2000.0, tick_s: float = 0.008):
+    def __init__(
+        self,
+        regular_program=DEFAULT_REGULAR_PROGRAM,
+        regular_speed_mm_s: float = 250.0,
+        kinematics: ArmKinematics | None = None,
+        workspace_min_mm=(-1500.0, -1500.0, 0.0),
+        workspace_max_mm=(1500.0, 1500.0, 1800.0),
+        accel_mm_s2: float = 2000.0,
+        hold_decel_mm_s2: float = 5000.0,
+        max_speed_mm_s: float = 2000.0,
+        tick_s: float = 0.008,
+    ):
         self.kinematics = kinematics or ArmKinematics()
         program = check_poses(regular_program, "regular_program")
         self.workspace_min_mm = np.asarray(workspace_min_mm, dtype=float).reshape(3)
@@ -272,8 +282,10 @@ class VirtualArm:
         """Why a target pose is refused (``""`` if accepted); starts with the ASSYS/1 error code."""
         position = np.asarray(pose, dtype=float)[:3]
         if np.any(position < self.workspace_min_mm) or np.any(position > self.workspace_max_mm):
-            return (f"RANGE position {np.round(position, 3).tolist()} outside workspace "
-                    f"{self.workspace_min_mm.tolist()}..{self.workspace_max_mm.tolist()}")
+            return (
+                f"RANGE position {np.round(position, 3).tolist()} outside workspace "
+                f"{self.workspace_min_mm.tolist()}..{self.workspace_max_mm.tolist()}"
+            )
         if not self.kinematics.is_reachable(pose):
             return "REACH pose outside the arm's reach or joint limits"
         return ""
@@ -325,8 +337,11 @@ class VirtualArm:
             change = np.abs(following - joints)
             following_margin = kin.reach_margin_mm(pose, following)
             limit_room = np.minimum(np.minimum(joints, following) - lower, upper - np.maximum(joints, following))
-            safe = (float(np.max(change)) <= LINE_CHECK_MAX_JOINT_STEP_DEG and np.all(limit_room >= change)
-                    and min(margin, following_margin) > 0.5 * wrist_travel * step)
+            safe = (
+                float(np.max(change)) <= LINE_CHECK_MAX_JOINT_STEP_DEG
+                and np.all(limit_room >= change)
+                and min(margin, following_margin) > 0.5 * wrist_travel * step
+            )
             if not safe and step > min_step:
                 step = max(step / 2.0, min_step)
                 continue

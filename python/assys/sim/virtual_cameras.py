@@ -56,8 +56,9 @@ def as_frame_source(source) -> FrameSource:
         return source.frame
     if callable(source):
         return source
-    raise TypeError(f"frame_source must be callable (t) -> image or have a frame(t) method, "
-                    f"got {type(source).__name__}")
+    raise TypeError(
+        f"frame_source must be callable (t) -> image or have a frame(t) method, got {type(source).__name__}"
+    )
 
 
 @dataclass
@@ -65,9 +66,9 @@ class _Picture:
     """One captured picture and its encodings, shared by all clients."""
 
     number: int
-    stamp: float                      # camera-clock capture time, s
-    image: Optional[np.ndarray]       # BGR, None when the source gave JPEG bytes
-    jpeg: bytes                       # at native size and default quality
+    stamp: float  # camera-clock capture time, s
+    image: Optional[np.ndarray]  # BGR, None when the source gave JPEG bytes
+    jpeg: bytes  # at native size and default quality
     corrupt: bool = False
     variants: Dict[Tuple[int, int, int], bytes] = field(default_factory=dict)
     lock: threading.Lock = field(default_factory=threading.Lock)
@@ -116,10 +117,22 @@ class VirtualAxisCamera:
         the same instant.
     """
 
-    def __init__(self, frame_source, *, fps: float = 20.0, host: str = "127.0.0.1",
-                 port: int = 0, quality: int = 80, auth: Optional[str] = None,
-                 username: str = "root", password: str = "pass", name: str = "camera",
-                 overlay: bool = True, send_timestamps: bool = True, phase: float = 0.0):
+    def __init__(
+        self,
+        frame_source,
+        *,
+        fps: float = 20.0,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        quality: int = 80,
+        auth: Optional[str] = None,
+        username: str = "root",
+        password: str = "pass",
+        name: str = "camera",
+        overlay: bool = True,
+        send_timestamps: bool = True,
+        phase: float = 0.0,
+    ):
         if not (0 < fps <= 120):
             raise ValueError(f"fps must be in (0, 120], got {fps}")
         if not (0.0 <= phase < 1.0):
@@ -151,9 +164,18 @@ class VirtualAxisCamera:
         self._corrupt_left = 0
         self._skew_s = 0.0
         self._frozen_jpeg: Optional[bytes] = None
-        self._stats = {"captured": 0, "missed_ticks": 0, "source_errors": 0, "parts_sent": 0,
-                       "parts_skipped_slow_client": 0, "snapshots": 0, "connections": 0,
-                       "auth_refusals": 0, "corrupted": 0, "dropped_connections": 0}
+        self._stats = {
+            "captured": 0,
+            "missed_ticks": 0,
+            "source_errors": 0,
+            "parts_sent": 0,
+            "parts_skipped_slow_client": 0,
+            "snapshots": 0,
+            "connections": 0,
+            "auth_refusals": 0,
+            "corrupted": 0,
+            "dropped_connections": 0,
+        }
         self._missed: list = []
         self._last_source_error = ""
         self._capture_failed = ""  # set when the capture thread itself died: streams end
@@ -171,8 +193,7 @@ class VirtualAxisCamera:
     def host(self) -> str:
         return self._bind[0]
 
-    def url(self, endpoint: str = "mjpg", resolution: Optional[str] = None,
-            fps: Optional[float] = None) -> str:
+    def url(self, endpoint: str = "mjpg", resolution: Optional[str] = None, fps: Optional[float] = None) -> str:
         """URL of the stream (``'mjpg'``) or single-picture (``'jpg'``) endpoint."""
         path = {"mjpg": "/axis-cgi/mjpg/video.cgi", "jpg": "/axis-cgi/jpg/image.cgi"}[endpoint]
         query = []
@@ -191,12 +212,11 @@ class VirtualAxisCamera:
         self._server = ThreadingHTTPServer(self._bind, handler)
         self._server.daemon_threads = True
         self._closing = False
-        self._serve_thread = threading.Thread(target=self._server.serve_forever,
-                                              kwargs={"poll_interval": 0.1},
-                                              name=f"vaxis-{self.name}", daemon=True)
+        self._serve_thread = threading.Thread(
+            target=self._server.serve_forever, kwargs={"poll_interval": 0.1}, name=f"vaxis-{self.name}", daemon=True
+        )
         self._serve_thread.start()
-        self._producer = threading.Thread(target=self._produce, name=f"vaxis-cap-{self.name}",
-                                          daemon=True)
+        self._producer = threading.Thread(target=self._produce, name=f"vaxis-cap-{self.name}", daemon=True)
         self._producer.start()
         return self
 
@@ -223,8 +243,14 @@ class VirtualAxisCamera:
         self.stop()
 
     # -- faults ----------------------------------------------------------------------------
-    def inject(self, kind: str, *, duration_s: Optional[float] = None,
-               count: Optional[int] = None, offset_s: Optional[float] = None) -> None:
+    def inject(
+        self,
+        kind: str,
+        *,
+        duration_s: Optional[float] = None,
+        count: Optional[int] = None,
+        offset_s: Optional[float] = None,
+    ) -> None:
         """Inject a fault.
 
         Parameters
@@ -290,8 +316,11 @@ class VirtualAxisCamera:
         now = time.monotonic()
         faults: Dict[str, object] = {}
         with self._cond:
-            for kind, until in (("freeze", self._freeze_until), ("stall", self._stall_until),
-                                ("drop", self._refuse_until)):
+            for kind, until in (
+                ("freeze", self._freeze_until),
+                ("stall", self._stall_until),
+                ("drop", self._refuse_until),
+            ):
                 if until > now:
                     faults[kind] = "until cleared" if math.isinf(until) else round(until - now, 3)
             if self._corrupt_left:
@@ -348,8 +377,9 @@ class VirtualAxisCamera:
                         image = image.copy()
                         label = f"{self.name} #{number} {t:.2f}"
                         cv2.rectangle(image, (0, 0), (8 + 9 * len(label), 22), (0, 0, 0), -1)
-                        cv2.putText(image, label, (4, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
-                                    (255, 255, 255), 1, cv2.LINE_AA)
+                        cv2.putText(
+                            image, label, (4, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA
+                        )
                     jpeg = self._encode(image, self.quality)
             except Exception as exc:  # a broken source is a camera fault: no picture, counted
                 self._source_failed(number, exc)
@@ -370,8 +400,12 @@ class VirtualAxisCamera:
             first = not self._last_source_error.endswith(what)
             self._last_source_error = message = f"picture {number}: {what}"
         if first:  # once per distinct failure, so a persistently broken source cannot flood the log
-            _log.warning("virtual camera %s: frame source failed (%s); no picture this tick, "
-                         "serving goes on", self.name, message, exc_info=exc)
+            _log.warning(
+                "virtual camera %s: frame source failed (%s); no picture this tick, serving goes on",
+                self.name,
+                message,
+                exc_info=exc,
+            )
 
     def _probe_size(self) -> None:
         """Render one picture so the native resolution is known before the first client."""
@@ -387,10 +421,15 @@ class VirtualAxisCamera:
             self._check_image(out)
 
     def _check_image(self, image) -> np.ndarray:
-        if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim != 3 \
-                or image.shape[2] != 3 or image.shape[0] == 0 or image.shape[1] == 0:
-            got = (f"{image.dtype} {image.shape}" if isinstance(image, np.ndarray)
-                   else type(image).__name__)
+        if (
+            not isinstance(image, np.ndarray)
+            or image.dtype != np.uint8
+            or image.ndim != 3
+            or image.shape[2] != 3
+            or image.shape[0] == 0
+            or image.shape[1] == 0
+        ):
+            got = f"{image.dtype} {image.shape}" if isinstance(image, np.ndarray) else type(image).__name__
             raise ValueError(f"frame source of {self.name} must return BGR uint8 HxWx3, got {got}")
         self._size = (image.shape[1], image.shape[0])
         return image
@@ -407,8 +446,7 @@ class VirtualAxisCamera:
         try:
             self._capture_loop()
         except BaseException as exc:  # a dead capture thread must not look like a live camera
-            _log.error("virtual camera %s: capture thread failed; closing its streams",
-                       self.name, exc_info=exc)
+            _log.error("virtual camera %s: capture thread failed; closing its streams", self.name, exc_info=exc)
             with self._cond:
                 self._capture_failed = f"{type(exc).__name__}: {exc}"
                 self._cond.notify_all()
@@ -455,13 +493,14 @@ class VirtualAxisCamera:
                 self._stats["captured"] += 1
                 self._cond.notify_all()
 
-    def _jpeg_for(self, picture: _Picture, size: Optional[Tuple[int, int]],
-                  quality: Optional[int]) -> bytes:
+    def _jpeg_for(self, picture: _Picture, size: Optional[Tuple[int, int]], quality: Optional[int]) -> bytes:
         """The picture at a requested size and quality (encoded once, shared by clients)."""
-        native = None if picture.image is None else (picture.image.shape[1],
-                                                     picture.image.shape[0])
-        if picture.corrupt or picture.image is None or (
-                (size is None or size == native) and (quality is None or quality == self.quality)):
+        native = None if picture.image is None else (picture.image.shape[1], picture.image.shape[0])
+        if (
+            picture.corrupt
+            or picture.image is None
+            or ((size is None or size == native) and (quality is None or quality == self.quality))
+        ):
             return picture.jpeg
         key = (size or native) + (quality or self.quality,)
         with picture.lock:
@@ -587,8 +626,7 @@ class _Handler(BaseHTTPRequestHandler):
         query = parse_qs(url.query)
         if not self._authorised():
             return
-        if camera._capture_failed and url.path in ("/axis-cgi/mjpg/video.cgi",
-                                                   "/axis-cgi/jpg/image.cgi"):
+        if camera._capture_failed and url.path in ("/axis-cgi/mjpg/video.cgi", "/axis-cgi/jpg/image.cgi"):
             self._send_plain(503, f"Error: capture stopped: {camera._capture_failed}\n")
             return
         try:
@@ -617,9 +655,14 @@ class _Handler(BaseHTTPRequestHandler):
     def _fault(self, query: Dict[str, list]) -> None:
         def number(key, cast=float):
             return cast(query[key][0]) if key in query else None
+
         try:
-            self.camera.inject(query.get("kind", [""])[0], duration_s=number("duration"),
-                               count=number("count", int), offset_s=number("offset"))
+            self.camera.inject(
+                query.get("kind", [""])[0],
+                duration_s=number("duration"),
+                count=number("count", int),
+                offset_s=number("offset"),
+            )
         except (TypeError, ValueError) as exc:
             raise ValueError(f"Error: {exc}") from None
         self._send_plain(200, "OK\n")
@@ -645,8 +688,11 @@ class _Handler(BaseHTTPRequestHandler):
             self._send_plain(503, "Error: no picture available\n")
             return
         jpeg = camera._jpeg_for(picture, size, quality)
-        head = (f"HTTP/1.0 200 OK\r\nServer: {self.server_version}\r\nCache-Control: no-cache\r\n"
-                + camera._part_headers(picture, jpeg) + "\r\n")
+        head = (
+            f"HTTP/1.0 200 OK\r\nServer: {self.server_version}\r\nCache-Control: no-cache\r\n"
+            + camera._part_headers(picture, jpeg)
+            + "\r\n"
+        )
         self.wfile.write(head.encode() + jpeg)
         with camera._cond:
             camera._stats["snapshots"] += 1
@@ -655,10 +701,12 @@ class _Handler(BaseHTTPRequestHandler):
         camera = self.camera
         sock = self.connection
         sock.settimeout(5.0)  # a client that stops reading must not pin this thread forever
-        head = ("HTTP/1.0 200 OK\r\n"
-                f"Server: {self.server_version}\r\nCache-Control: no-cache\r\nPragma: no-cache\r\n"
-                "Connection: close\r\n"
-                f"Content-Type: multipart/x-mixed-replace; boundary={BOUNDARY}\r\n\r\n")
+        head = (
+            "HTTP/1.0 200 OK\r\n"
+            f"Server: {self.server_version}\r\nCache-Control: no-cache\r\nPragma: no-cache\r\n"
+            "Connection: close\r\n"
+            f"Content-Type: multipart/x-mixed-replace; boundary={BOUNDARY}\r\n\r\n"
+        )
         with camera._cond:
             camera._subscribers += 1
             camera._stream_sockets.add(sock)
@@ -673,13 +721,15 @@ class _Handler(BaseHTTPRequestHandler):
                     return
                 with camera._cond:
                     camera._cond.wait_for(
-                        lambda: camera._closing or camera._capture_failed
-                        or camera._drop_generation != generation or (
-                            camera._picture is not None and (last is None
-                                                             or camera._picture.number > last)),
-                        timeout=0.5)
-                    if camera._closing or camera._capture_failed \
-                            or camera._drop_generation != generation:
+                        lambda: (
+                            camera._closing
+                            or camera._capture_failed
+                            or camera._drop_generation != generation
+                            or (camera._picture is not None and (last is None or camera._picture.number > last))
+                        ),
+                        timeout=0.5,
+                    )
+                    if camera._closing or camera._capture_failed or camera._drop_generation != generation:
                         return
                     picture = camera._picture
                     if picture is None or (last is not None and picture.number <= last):
@@ -704,8 +754,7 @@ class _Handler(BaseHTTPRequestHandler):
             self.close_connection = True
 
 
-def serve_recording(folder, *, host: str = "127.0.0.1", ports=None, loop: bool = True,
-                    **camera_options) -> list:
+def serve_recording(folder, *, host: str = "127.0.0.1", ports=None, loop: bool = True, **camera_options) -> list:
     """Start one :class:`VirtualAxisCamera` per recorded camera, replaying the recorded timing.
 
     The frames come from :class:`assys.cameras.recording.Recording`, so a replay reaches the
@@ -725,9 +774,16 @@ def serve_recording(folder, *, host: str = "127.0.0.1", ports=None, loop: bool =
     cameras = []
     try:
         for name, port in zip(recording.cameras, ports):
-            cameras.append(VirtualAxisCamera(recording.source(name, loop, tick_s=1.0 / fps),
-                                             fps=fps, host=host,
-                                             port=port, name=name, **camera_options).start())
+            cameras.append(
+                VirtualAxisCamera(
+                    recording.source(name, loop, tick_s=1.0 / fps),
+                    fps=fps,
+                    host=host,
+                    port=port,
+                    name=name,
+                    **camera_options,
+                ).start()
+            )
     except BaseException:
         for camera in cameras:
             camera.stop()

@@ -22,11 +22,31 @@ import numpy as np
 
 from ..robot.kinematics import ArmKinematics
 from ..robot.link import RobotState
-from ..robot.protocol import (MAX_LINE_BYTES, PROTOCOL_NAME, PROTOCOL_VERSION, LineFramer, ProtocolError,
-                              encode_pose, format_line, next_seq, parse_line, parse_request)
-from ..robot.rmi_protocol import (RMI_MAX_OUTSTANDING, RMI_MAX_PACKET_BYTES, RmiProtocolError, angles_from_joints,
-                                  decode_packet, encode_packet, is_int, packet_kind, pose_from_position,
-                                  position_from_pose, rmi_error_id)
+from ..robot.protocol import (
+    MAX_LINE_BYTES,
+    PROTOCOL_NAME,
+    PROTOCOL_VERSION,
+    LineFramer,
+    ProtocolError,
+    encode_pose,
+    format_line,
+    next_seq,
+    parse_line,
+    parse_request,
+)
+from ..robot.rmi_protocol import (
+    RMI_MAX_OUTSTANDING,
+    RMI_MAX_PACKET_BYTES,
+    RmiProtocolError,
+    angles_from_joints,
+    decode_packet,
+    encode_packet,
+    is_int,
+    packet_kind,
+    pose_from_position,
+    position_from_pose,
+    rmi_error_id,
+)
 from ..transforms import matrix_from_pose, pose_from_matrix, rotation_from_wpr
 from .motion import Target
 from .virtual_arm import DEFAULT_REGULAR_PROGRAM, ArmServer, VirtualArm
@@ -179,9 +199,9 @@ class _AssysServer(_ProtocolServer):
     def __init__(self, arm: VirtualArm, faults: FaultInjection, heartbeat_timeout_s: float):
         super().__init__(arm, faults)
         self.heartbeat_timeout_s = heartbeat_timeout_s
-        self.path_count = 0       # points announced by PATH
-        self.path_received = 0    # points accepted so far
-        self.path_index = 0       # last point reached
+        self.path_count = 0  # points announced by PATH
+        self.path_received = 0  # points accepted so far
+        self.path_index = 0  # last point reached
         self.path_speed = 0.0
         self.path_last_pose = None
         self.path_last_joints = None
@@ -275,8 +295,12 @@ class _AssysServer(_ProtocolServer):
                 if session.greeted:
                     raise ProtocolError("STATE", "HELLO already done", seq)
                 session.greeted = True
-                return [PROTOCOL_NAME, str(PROTOCOL_VERSION), str(int(self.heartbeat_timeout_s * 1000)),
-                        str(_MAX_PATH_POINTS)]
+                return [
+                    PROTOCOL_NAME,
+                    str(PROTOCOL_VERSION),
+                    str(int(self.heartbeat_timeout_s * 1000)),
+                    str(_MAX_PATH_POINTS),
+                ]
             if verb == "PING":
                 return [state.value]
             if verb == "POSE":
@@ -363,17 +387,17 @@ class _RmiServer(_ProtocolServer):
 
     def __init__(self, arm: VirtualArm, faults: FaultInjection, timeout_s: float):
         super().__init__(arm, faults)
-        self.timeout_s = timeout_s   # PC silence before FRC_Terminate and a hold
-        self.session_port = 0        # announced in the FRC_Connect reply
+        self.timeout_s = timeout_s  # PC silence before FRC_Terminate and a hold
+        self.session_port = 0  # announced in the FRC_Connect reply
         self.initialized = False
         self.next_seq = 1
         self.seq_hold = False
         self.outstanding: set = set()
         self.uframe, self.utool = 0, 1
         self.last_error = ""
-        self.generation = 0          # bumped on Abort / Initialize / protective hold: drops unchecked instructions
-        self.pending: deque = deque()   # (generation, session, name, packet) waiting for the worker
-        self.chain = None            # (pose, joints) where the last accepted instruction ends
+        self.generation = 0  # bumped on Abort / Initialize / protective hold: drops unchecked instructions
+        self.pending: deque = deque()  # (generation, session, name, packet) waiting for the worker
+        self.chain = None  # (pose, joints) where the last accepted instruction ends
         self.work = threading.Condition(arm.lock)
         self._t0 = time.monotonic()
 
@@ -457,8 +481,13 @@ class _RmiServer(_ProtocolServer):
         if packet is None:
             return None
         if packet.get("Communication") == "FRC_Connect":
-            return {"Communication": "FRC_Connect", "ErrorID": 0, "PortNumber": self.session_port,
-                    "MajorVersion": 1, "MinorVersion": 0}
+            return {
+                "Communication": "FRC_Connect",
+                "ErrorID": 0,
+                "PortNumber": self.session_port,
+                "MajorVersion": 1,
+                "MinorVersion": 0,
+            }
         return {"Command": "Unknown", "ErrorID": rmi_error_id("UNKNOWN_COMMAND")}
 
     # ---------------------------------------------------------------- session
@@ -513,13 +542,26 @@ class _RmiServer(_ProtocolServer):
             arm.state = RobotState.HELD
             return {**ok, "GroupMask": 1}
         if name == "FRC_GetStatus":
-            return {**ok, "ServoReady": 1, "TPMode": 0, "RMIMotionStatus": 1 if engine.moving else 0,
-                    "ProgramStatus": 1 if self.initialized else 0, "SingleStepMode": 0,
-                    "NumberUTool": self.utool, "NextSequenceID": self.next_seq,
-                    "NumberUFrame": self.uframe, "Override": 100}
+            return {
+                **ok,
+                "ServoReady": 1,
+                "TPMode": 0,
+                "RMIMotionStatus": 1 if engine.moving else 0,
+                "ProgramStatus": 1 if self.initialized else 0,
+                "SingleStepMode": 0,
+                "NumberUTool": self.utool,
+                "NextSequenceID": self.next_seq,
+                "NumberUFrame": self.uframe,
+                "Override": 100,
+            }
         if name == "FRC_ReadCartesianPosition":
-            return {**ok, "TimeTag": self._time_tag(), "Configuration": self._configuration(),
-                    "Position": position_from_pose(engine.pose), "Group": 1}
+            return {
+                **ok,
+                "TimeTag": self._time_tag(),
+                "Configuration": self._configuration(),
+                "Position": position_from_pose(engine.pose),
+                "Group": 1,
+            }
         if name == "FRC_ReadJointAngles":
             return {**ok, "TimeTag": self._time_tag(), "JointAngle": angles_from_joints(engine.joints), "Group": 1}
         if name == "FRC_GetUFrameUTool":
@@ -568,8 +610,17 @@ class _RmiServer(_ProtocolServer):
     def _configuration(self) -> dict:
         joints = self.arm.engine.joints
         front = 1 if abs(joints[0]) < 90.0 else 0
-        return {"UToolNumber": self.utool, "UFrameNumber": self.uframe, "Front": front, "Up": 1,
-                "Left": 0, "Flip": 1 if joints[4] > 0 else 0, "Turn4": 0, "Turn5": 0, "Turn6": 0}
+        return {
+            "UToolNumber": self.utool,
+            "UFrameNumber": self.uframe,
+            "Front": front,
+            "Up": 1,
+            "Left": 0,
+            "Flip": 1 if joints[4] > 0 else 0,
+            "Turn4": 0,
+            "Turn5": 0,
+            "Turn6": 0,
+        }
 
     # ---------------------------------------------------------------- instructions
     def worker(self) -> None:
@@ -625,7 +676,10 @@ class _RmiServer(_ProtocolServer):
         self.seq_hold = True
         self.arm.engine.hold()
         known = name in _RMI_INSTRUCTIONS
-        reply = {"Instruction" if known else "Command": name if known else "Unknown", "ErrorID": rmi_error_id(error.error)}
+        reply = {
+            "Instruction" if known else "Command": name if known else "Unknown",
+            "ErrorID": rmi_error_id(error.error),
+        }
         if is_int(seq):
             reply["SequenceID"] = seq
         if self.session is session:
@@ -647,7 +701,9 @@ class _RmiServer(_ProtocolServer):
         speed_type, speed = packet.get("SpeedType"), packet.get("Speed")
         wanted_type = "Percent" if name == "FRC_JointMotion" else "mmSec"
         if speed_type != wanted_type:
-            raise RmiProtocolError("INVALID_SPEED_TYPE", f"{name} needs SpeedType {wanted_type}, got {str(speed_type)[:20]}")
+            raise RmiProtocolError(
+                "INVALID_SPEED_TYPE", f"{name} needs SpeedType {wanted_type}, got {str(speed_type)[:20]}"
+            )
         top = 100.0 if name == "FRC_JointMotion" else self.arm.max_speed_mm_s
         if isinstance(speed, bool) or not isinstance(speed, (int, float)) or not 0 < speed <= top:
             raise RmiProtocolError("INVALID_SPEED", f"Speed must be in (0, {top:g}], got {str(speed)[:20]}")
@@ -716,17 +772,38 @@ class VirtualController:
         The simulated arm both servers command.
     """
 
-    def __init__(self, host: str = "127.0.0.1", port: int | None = 0, rmi_port: int | None = 0,
-                 regular_program=DEFAULT_REGULAR_PROGRAM, regular_speed_mm_s: float = 250.0,
-                 kinematics: ArmKinematics | None = None, workspace_min_mm=(-1500.0, -1500.0, 0.0),
-                 workspace_max_mm=(1500.0, 1500.0, 1800.0), heartbeat_timeout_s: float = 0.5,
-                 accel_mm_s2: float = 2000.0, hold_decel_mm_s2: float = 5000.0, max_speed_mm_s: float = 2000.0,
-                 tick_s: float = 0.008, start_running: bool = False, faults: FaultInjection | None = None):
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int | None = 0,
+        rmi_port: int | None = 0,
+        regular_program=DEFAULT_REGULAR_PROGRAM,
+        regular_speed_mm_s: float = 250.0,
+        kinematics: ArmKinematics | None = None,
+        workspace_min_mm=(-1500.0, -1500.0, 0.0),
+        workspace_max_mm=(1500.0, 1500.0, 1800.0),
+        heartbeat_timeout_s: float = 0.5,
+        accel_mm_s2: float = 2000.0,
+        hold_decel_mm_s2: float = 5000.0,
+        max_speed_mm_s: float = 2000.0,
+        tick_s: float = 0.008,
+        start_running: bool = False,
+        faults: FaultInjection | None = None,
+    ):
         if not heartbeat_timeout_s > 0:
             raise ValueError(f"heartbeat_timeout_s must be > 0, got {heartbeat_timeout_s}")
         self.host, self._port, self._rmi_port = host, port, rmi_port
-        self.arm = VirtualArm(regular_program, regular_speed_mm_s, kinematics, workspace_min_mm, workspace_max_mm,
-                              accel_mm_s2, hold_decel_mm_s2, max_speed_mm_s, tick_s)
+        self.arm = VirtualArm(
+            regular_program,
+            regular_speed_mm_s,
+            kinematics,
+            workspace_min_mm,
+            workspace_max_mm,
+            accel_mm_s2,
+            hold_decel_mm_s2,
+            max_speed_mm_s,
+            tick_s,
+        )
         self.heartbeat_timeout_s = float(heartbeat_timeout_s)
         self.start_running = bool(start_running)
         self.faults = faults or FaultInjection()

@@ -58,13 +58,26 @@ class SupervisorConfig:
     new_obstacle_margin_mm: float = 100.0
 
     def __post_init__(self):
-        check_fields(self, positive=("frame_timeout_s", "startup_timeout_s", "avoid_speed_mm_s", "hold_timeout_s",
-                                     "leg_check_step_mm"),
-                     non_negative=("uncertainty_factor", "erase_margin_px", "new_obstacle_margin_mm"),
-                     integers=("clear_frames", "reconstruct_attempts"))
+        check_fields(
+            self,
+            positive=(
+                "frame_timeout_s",
+                "startup_timeout_s",
+                "avoid_speed_mm_s",
+                "hold_timeout_s",
+                "leg_check_step_mm",
+            ),
+            non_negative=("uncertainty_factor", "erase_margin_px", "new_obstacle_margin_mm"),
+            integers=("clear_frames", "reconstruct_attempts"),
+        )
         regions = []
         for region in self.ignore_px:
-            if len(region) != 4 or not all(isinstance(v, (int, float)) for v in region) or region[2] <= 0 or region[3] <= 0:
+            if (
+                len(region) != 4
+                or not all(isinstance(v, (int, float)) for v in region)
+                or region[2] <= 0
+                or region[3] <= 0
+            ):
                 raise ValueError(f"ignore_px entries must be [x, y, w, h] with w, h > 0, got {region!r}")
             regions.append(tuple(float(v) for v in region))
         object.__setattr__(self, "ignore_px", tuple(regions))

@@ -37,14 +37,13 @@ import numpy as np
 
 from ..avoidance import AvoidanceConfig, Tool, plan_avoidance
 from ..box import Box
-from ..perception import ObstacleDetector, PerceptionConfig
+from ..perception import ObstacleDetector, PerceptionConfig, occupancy_views
 from ..perception.arm_mask import ArmEraser, box_meets_arm
 from ..perception.overlay import draw_view, encode_jpeg
-from ..perception import occupancy_views
 from ..robot.kinematics import ArmKinematics, UnreachableError
 from ..robot.link import EventKind, LinkLostError, RobotLinkError, RobotState
-from .regular_program import RegularProgram
 from .config import SupervisorConfig
+from .regular_program import RegularProgram
 from .states import ALLOWED, EventLog, IllegalTransition, State
 from .timings import Timings
 
@@ -102,10 +101,21 @@ class Supervisor:
         and blocks resets while it persists (:class:`assys.app.config.ConfigWatcher`).
     """
 
-    def __init__(self, rig, cameras, link, regular_program, *, config: SupervisorConfig = SupervisorConfig(),
-                 perception: PerceptionConfig = PerceptionConfig(), avoidance: AvoidanceConfig = AvoidanceConfig(),
-                 tool: Tool = Tool(), kinematics: Optional[ArmKinematics] = None, log_path=None,
-                 config_problem: Optional[Callable[[], str]] = None):
+    def __init__(
+        self,
+        rig,
+        cameras,
+        link,
+        regular_program,
+        *,
+        config: SupervisorConfig = SupervisorConfig(),
+        perception: PerceptionConfig = PerceptionConfig(),
+        avoidance: AvoidanceConfig = AvoidanceConfig(),
+        tool: Tool = Tool(),
+        kinematics: Optional[ArmKinematics] = None,
+        log_path=None,
+        config_problem: Optional[Callable[[], str]] = None,
+    ):
         self.program = RegularProgram(regular_program)
         self.rig = rig
         self.cameras_calibration = cameras
@@ -141,9 +151,9 @@ class Supervisor:
         self._watch = None
         self._masks = None
         self._reconstruction = None
-        self._box: Optional[Box] = None     # the largest known obstacle (pictures, summaries)
-        self._obstacles: list = []           # every obstacle the planner keeps clear of
-        self._segment_history: list = []     # the arm's capsules of the last sets (pose latency)
+        self._box: Optional[Box] = None  # the largest known obstacle (pictures, summaries)
+        self._obstacles: list = []  # every obstacle the planner keeps clear of
+        self._segment_history: list = []  # the arm's capsules of the last sets (pose latency)
         self._boxes_seen: list = []
         self._plan = None
         self._commands = np.zeros((0, 6))
@@ -162,7 +172,7 @@ class Supervisor:
         self._jpeg_cache: dict = {}
         self.min_clearance_mm = math.inf
         self.fault_frame_seq: Optional[int] = None  # sets processed when the last FAULT began
-        self.fault_at: Optional[float] = None        # monotonic time of the last FAULT
+        self.fault_at: Optional[float] = None  # monotonic time of the last FAULT
 
     # ------------------------------------------------------------------ public API
     @property
@@ -262,31 +272,47 @@ class Supervisor:
                 "since_s": round(time.monotonic() - self._since, 3),
                 "events": self.log.recent(),
                 "timings_ms": self.timings.as_dict(),
-                "robot": {"connected": bool(self.link.connected),
-                          "held": bool(self._robot_held),
-                          "tcp_pose": None if pose is None else _finite_list(pose)},
+                "robot": {
+                    "connected": bool(self.link.connected),
+                    "held": bool(self._robot_held),
+                    "tcp_pose": None if pose is None else _finite_list(pose),
+                },
                 "cameras": [],
-                "obstacle": None if box is None else {
-                    "center_mm": _finite_list(box.center_mm), "size_mm": _finite_list(box.size_mm),
+                "obstacle": None
+                if box is None
+                else {
+                    "center_mm": _finite_list(box.center_mm),
+                    "size_mm": _finite_list(box.size_mm),
                     "yaw_deg": round(float(box.yaw_deg), 3),
-                    "uncertainty_mm": (None if not math.isfinite(box.uncertainty_mm)
-                                       else round(float(box.uncertainty_mm), 3))},
+                    "uncertainty_mm": (
+                        None if not math.isfinite(box.uncertainty_mm) else round(float(box.uncertainty_mm), 3)
+                    ),
+                },
                 "regular_path": [_finite_list(p[:3]) for p in self.regular_program],
                 "alternative_path": [] if plan is None else [_finite_list(p[:3]) for p in plan.waypoints],
                 "commands": [_finite_list(p[:3]) for p in self._commands],
-                "workspace": {"min_mm": _finite_list(self.perception.workspace_min_mm),
-                              "max_mm": _finite_list(self.perception.workspace_max_mm)},
+                "workspace": {
+                    "min_mm": _finite_list(self.perception.workspace_min_mm),
+                    "max_mm": _finite_list(self.perception.workspace_max_mm),
+                },
                 "frame_seq": int(self._frame_seq),
-                "occupancy": occupancy_views.occupancy_summary(getattr(self._watch, "occupancy", None),
-                                                               self._frame_seq),
+                "occupancy": occupancy_views.occupancy_summary(
+                    getattr(self._watch, "occupancy", None), self._frame_seq
+                ),
                 "coverage": occupancy_views.coverage_summary(self._occupancy_grid()),
             }
         for camera, h in zip(self.rig.cameras, health):
             age = h.last_frame_age_s
             reason = h.problem(self.rig.max_age_s)
-            snap["cameras"].append({"name": camera.name, "fps": round(float(h.fps or 0.0), 2),
-                                    "age_ms": None if age is None else round(age * 1e3, 1),
-                                    "ok": not reason, "reason": reason})
+            snap["cameras"].append(
+                {
+                    "name": camera.name,
+                    "fps": round(float(h.fps or 0.0), 2),
+                    "age_ms": None if age is None else round(age * 1e3, 1),
+                    "ok": not reason,
+                    "reason": reason,
+                }
+            )
         return snap
 
     def view_jpeg(self, index: int) -> Optional[bytes]:
@@ -306,8 +332,7 @@ class Supervisor:
             image = frame.image
         else:
             image = frames[index]
-        picture = draw_view(image, self._cams, index, watch, rec, box,
-                            None if masks is None else masks[index], label)
+        picture = draw_view(image, self._cams, index, watch, rec, box, None if masks is None else masks[index], label)
         jpeg = encode_jpeg(picture)
         with self._lock:
             if len(self._jpeg_cache) > 4 * len(self._cams):
@@ -321,8 +346,10 @@ class Supervisor:
             frames, watch, rec, box, masks = self._frames, self._watch, self._reconstruction, self._box, self._masks
         if frames is None:
             return None
-        return [draw_view(f, self._cams, i, watch, rec, box, None if masks is None else masks[i])
-                for i, f in enumerate(frames)]
+        return [
+            draw_view(f, self._cams, i, watch, rec, box, None if masks is None else masks[i])
+            for i, f in enumerate(frames)
+        ]
 
     def _occupancy_grid(self):
         """The watcher's :class:`assys.Occupancy` (fixed cameras: its coverage is the cell's), or None."""
@@ -464,8 +491,10 @@ class Supervisor:
                 self._cycle()
             except Exception as exc:  # the loop never dies: any exception is a FAULT with its reason
                 where = traceback.extract_tb(exc.__traceback__)[-1]
-                self._fault(f"exception in the supervisor loop: {type(exc).__name__}: {exc} "
-                            f"({Path(where.filename).name}:{where.lineno})")
+                self._fault(
+                    f"exception in the supervisor loop: {type(exc).__name__}: {exc} "
+                    f"({Path(where.filename).name}:{where.lineno})"
+                )
                 self._stop.wait(0.05)
 
     # ------------------------------------------------------------------ one cycle
@@ -517,8 +546,7 @@ class Supervisor:
         # within a slice, not only when the whole frame timeout has run out.
         deadline = time.monotonic() + self.config.frame_timeout_s
         while True:
-            result = self.rig.wait(timeout_s=min(0.02, max(0.001, deadline - time.monotonic())),
-                                   after=self._last_set)
+            result = self.rig.wait(timeout_s=min(0.02, max(0.001, deadline - time.monotonic())), after=self._last_set)
             if result or self._stop.is_set():
                 break
             self._take_inputs()
@@ -534,15 +562,16 @@ class Supervisor:
         if not result:
             if starting and t_set - self._started_at < self.config.startup_timeout_s:
                 return
-            self._fault(f"no synchronised picture set within {self.config.frame_timeout_s * 1e3:.0f} ms: {result.reason}")
+            self._fault(
+                f"no synchronised picture set within {self.config.frame_timeout_s * 1e3:.0f} ms: {result.reason}"
+            )
             return
         frozen = [camera.name for camera, f in zip(self.rig.cameras, result.frames) if f.repeated]
         if frozen:
             self._fault(f"camera {', '.join(frozen)} repeats one picture (frozen camera)")
             return
         cycle_start = time.perf_counter()
-        captured = min(f.server_timestamp if f.server_timestamp is not None else f.content_since
-                       for f in result.frames)
+        captured = min(f.server_timestamp if f.server_timestamp is not None else f.content_since for f in result.frames)
         self.timings.add("picture_package", (t_set - captured) * 1e3)
         frames = [f.image for f in result.frames]
 
@@ -611,8 +640,11 @@ class Supervisor:
     def _on_monitoring(self, watch, frames, segments, t_set) -> None:
         if watch.present and (self._box is None or self._moving(watch, segments) or self._unexplained(watch)):
             views = sum(v.present for v in watch.views)
-            self._hold_for_obstacle(f"obstacle in view ({views} of {len(watch.views)} views"
-                                    f"{', moving' if watch.moving else ''}): robot held", from_motion=True)
+            self._hold_for_obstacle(
+                f"obstacle in view ({views} of {len(watch.views)} views"
+                f"{', moving' if watch.moving else ''}): robot held",
+                from_motion=True,
+            )
 
     def _on_obstacle(self, watch, frames, segments, t_set) -> None:
         if not watch.present:
@@ -653,8 +685,10 @@ class Supervisor:
         if not rec.obstacles:
             problem = rec.reason or "no obstacle reconstructed"
         elif len(rec.obstacles) > self.avoidance.max_obstacles:
-            problem = (f"{len(rec.obstacles)} obstacles, the planner takes at most {self.avoidance.max_obstacles}: "
-                       f"robot stays held")
+            problem = (
+                f"{len(rec.obstacles)} obstacles, the planner takes at most {self.avoidance.max_obstacles}: "
+                f"robot stays held"
+            )
         if problem:
             if self._attempts >= self.config.reconstruct_attempts:
                 self._fault(f"reconstruction failed {self._attempts} times: {problem}")
@@ -669,9 +703,12 @@ class Supervisor:
         with self._lock:
             self._box, self._obstacles = box, boxes
             self._boxes_seen.append(box)
-            self._transition(State.PLAN, f"{kinds[0]} at {np.round(box.center_mm).tolist()} mm, size "
-                             f"{np.round(box.size_mm).tolist()} mm, yaw {box.yaw_deg:.1f} deg, "
-                             f"uncertainty {box.uncertainty_mm:.1f} mm{refused}{others}")
+            self._transition(
+                State.PLAN,
+                f"{kinds[0]} at {np.round(box.center_mm).tolist()} mm, size "
+                f"{np.round(box.size_mm).tolist()} mm, yaw {box.yaw_deg:.1f} deg, "
+                f"uncertainty {box.uncertainty_mm:.1f} mm{refused}{others}",
+            )
         self._plan_and_send()
 
     def _on_plan(self, watch, frames, segments, t_set) -> None:
@@ -702,8 +739,9 @@ class Supervisor:
                 self._resume_regular("the known obstacle does not block the regular program")
                 return
             with self._lock:
-                self._transition(State.PLAN, f"the known obstacle blocks the regular leg to point "
-                                 f"{self._goal_index + 1}: re-plan")
+                self._transition(
+                    State.PLAN, f"the known obstacle blocks the regular leg to point {self._goal_index + 1}: re-plan"
+                )
             self._plan_and_send()
             return
         self._clear_count += 1
@@ -712,9 +750,15 @@ class Supervisor:
                 self._box, self._obstacles = None, []
             self._resume_regular(f"cell clear for {self._clear_count} sets: regular program resumed")
 
-    ON_STATE = {State.STARTING: _on_starting, State.MONITORING: _on_monitoring, State.OBSTACLE: _on_obstacle,
-                State.RECONSTRUCT: _on_reconstruct, State.PLAN: _on_plan, State.AVOID: _on_avoid,
-                State.RESUME: _on_resume}
+    ON_STATE = {
+        State.STARTING: _on_starting,
+        State.MONITORING: _on_monitoring,
+        State.OBSTACLE: _on_obstacle,
+        State.RECONSTRUCT: _on_reconstruct,
+        State.PLAN: _on_plan,
+        State.AVOID: _on_avoid,
+        State.RESUME: _on_resume,
+    }
     """What each state does with a new picture set: ``handler(self, watch, frames, segments, t_set)``.
     FAULT and STOPPED have none (they decide nothing; only a reset or stop leaves them)."""
 
@@ -779,9 +823,12 @@ class Supervisor:
             self._path_goal_index = self._goal_index
             self._path_done = False
             self._robot_held = False
-            self._transition(State.AVOID, f"{len(commands)} commands to regular point {self._goal_index + 1} "
-                             f"at {self.config.avoid_speed_mm_s:.0f} mm/s, clearance {clearance:.0f} mm, "
-                             f"planned minimum {plan.min_clearance_mm:.0f} mm")
+            self._transition(
+                State.AVOID,
+                f"{len(commands)} commands to regular point {self._goal_index + 1} "
+                f"at {self.config.avoid_speed_mm_s:.0f} mm/s, clearance {clearance:.0f} mm, "
+                f"planned minimum {plan.min_clearance_mm:.0f} mm",
+            )
         self._drain_requests()  # a hold request that came while sending holds the robot again
 
     # ------------------------------------------------------------------ geometry helpers
@@ -797,8 +844,14 @@ class Supervisor:
     def _blocked_leg(self, box: Box) -> bool:
         """Whether the tool swept along the regular program from the current pose comes closer to
         ``box`` than the clearance (tool radius + :meth:`_clearance_mm`)."""
-        return self.program.blocked(self._goal_index, self._pose, box, self.tool,
-                                    self.tool.radius_mm + self._clearance_mm(box), self.config.leg_check_step_mm)
+        return self.program.blocked(
+            self._goal_index,
+            self._pose,
+            box,
+            self.tool,
+            self.tool.radius_mm + self._clearance_mm(box),
+            self.config.leg_check_step_mm,
+        )
 
     def _moving(self, watch, segments) -> bool:
         """Motion in a view where the arm overlaps none of the known obstacles (else the arm
@@ -828,4 +881,6 @@ class Supervisor:
 def _footprints_meet(a: Box, b: Box, margin_mm: float) -> bool:
     """Whether the x-y bounding rectangles of two boxes' corners, grown by ``margin_mm``, overlap."""
     ca, cb = a.corners()[:, :2], b.corners()[:, :2]
-    return bool(np.all(ca.min(axis=0) - margin_mm <= cb.max(axis=0)) and np.all(cb.min(axis=0) - margin_mm <= ca.max(axis=0)))
+    return bool(
+        np.all(ca.min(axis=0) - margin_mm <= cb.max(axis=0)) and np.all(cb.min(axis=0) - margin_mm <= ca.max(axis=0))
+    )

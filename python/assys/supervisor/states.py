@@ -21,15 +21,15 @@ __all__ = ["State", "ALLOWED", "EventLog", "IllegalTransition"]
 class State(str, enum.Enum):
     """What the supervisor is doing (the robot's situation in brackets)."""
 
-    STARTING = "STARTING"        # cameras connecting, background being learnt (robot standing)
-    MONITORING = "MONITORING"    # regular program running, every synchronised set watched
-    OBSTACLE = "OBSTACLE"        # robot held; waiting until the obstacle stands still (or leaves)
+    STARTING = "STARTING"  # cameras connecting, background being learnt (robot standing)
+    MONITORING = "MONITORING"  # regular program running, every synchronised set watched
+    OBSTACLE = "OBSTACLE"  # robot held; waiting until the obstacle stands still (or leaves)
     RECONSTRUCT = "RECONSTRUCT"  # robot held; the obstacle's box from one still set
-    PLAN = "PLAN"                # robot held; fuzzy avoidance around the box(es)
-    AVOID = "AVOID"              # the alternative path streamed to and followed by the robot
-    RESUME = "RESUME"            # robot standing: back to the regular program or re-plan
-    FAULT = "FAULT"              # protective stop; leaving it needs a deliberate reset
-    STOPPED = "STOPPED"          # supervisor shut down (the robot was held)
+    PLAN = "PLAN"  # robot held; fuzzy avoidance around the box(es)
+    AVOID = "AVOID"  # the alternative path streamed to and followed by the robot
+    RESUME = "RESUME"  # robot standing: back to the regular program or re-plan
+    FAULT = "FAULT"  # protective stop; leaving it needs a deliberate reset
+    STOPPED = "STOPPED"  # supervisor shut down (the robot was held)
 
 
 # Every state may go to FAULT and STOPPED; FAULT leaves only by a reset (to RESUME).

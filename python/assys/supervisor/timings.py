@@ -16,8 +16,13 @@ __all__ = ["Timings", "TABLE_ROWS"]
 # (table, chapter row, our timing name, chapter upper bound ms or None, what we measure)
 TABLE_ROWS = (
     ("Table 1", "Detect moving object", "detect", 220.0, "watch one synchronised set (3 views)"),
-    ("Table 1", "Total picture package time", "picture_package", 350.0,
-     "capture instant -> synchronised set of 3 decoded pictures in hand"),
+    (
+        "Table 1",
+        "Total picture package time",
+        "picture_package",
+        350.0,
+        "capture instant -> synchronised set of 3 decoded pictures in hand",
+    ),
     ("Table 1", "Corner detection in 3 images", "corners", 2500.0, "CSS corners in the 3 object windows"),
     ("Table 1", "Find pixel correspondence", "correspondence", 16.0, "trinocular epipolar matching"),
     ("Table 1", "Reconstruct 3D positions", "reconstruct_3d", 16.0, "triangulation, gates, box fit"),
@@ -25,8 +30,13 @@ TABLE_ROWS = (
     ("Table 2", "hold: command to robot standing", "hold", None, "HOLD -> EVT HELD"),
     ("Table 2", "send alternative path (READ 110 bytes)", "send_path", 240.0, "PATH + every PT acknowledged"),
     ("Table 2", "resume regular program", "resume", None, "RESUME -> ACK"),
-    ("end to end", "obstacle still -> first alternative position acknowledged", "still_to_ack", 3300.0,
-     "still set in hand -> reconstruct, plan, every path point acknowledged"),
+    (
+        "end to end",
+        "obstacle still -> first alternative position acknowledged",
+        "still_to_ack",
+        3300.0,
+        "still set in hand -> reconstruct, plan, every path point acknowledged",
+    ),
 )
 
 

@@ -194,20 +194,29 @@ class _Handler(BaseHTTPRequestHandler):
         if dashboard.token is not None:
             presented = self._presented_token(query)
             if presented is None:
-                self._error(HTTPStatus.UNAUTHORIZED, "this dashboard needs its access token "
-                            "(open the page as /?token=<token> or send 'Authorization: Bearer <token>')",
-                            {"WWW-Authenticate": 'Bearer realm="assys"'})
+                self._error(
+                    HTTPStatus.UNAUTHORIZED,
+                    "this dashboard needs its access token "
+                    "(open the page as /?token=<token> or send 'Authorization: Bearer <token>')",
+                    {"WWW-Authenticate": 'Bearer realm="assys"'},
+                )
                 return False
             if not hmac.compare_digest(presented.encode("utf-8", "replace"), dashboard.token.encode()):
-                log.warning("dashboard: wrong token from %s for %s %s", self.client_address[0], self.command,
-                            self.path.split("?")[0])
+                log.warning(
+                    "dashboard: wrong token from %s for %s %s",
+                    self.client_address[0],
+                    self.command,
+                    self.path.split("?")[0],
+                )
                 self._error(HTTPStatus.FORBIDDEN, "wrong access token")
                 return False
         else:
             host = self.headers.get("Host", "")
             hostname = urllib.parse.urlsplit("//" + host).hostname or ""
             if not is_loopback_host(hostname):
-                self._error(HTTPStatus.FORBIDDEN, f"Host {host!r} is not the loopback; this dashboard runs without a token")
+                self._error(
+                    HTTPStatus.FORBIDDEN, f"Host {host!r} is not the loopback; this dashboard runs without a token"
+                )
                 return False
         if self.command == "POST":
             origin = self.headers.get("Origin")
@@ -250,7 +259,7 @@ class _Handler(BaseHTTPRequestHandler):
                 return
             self._static("index.html")
         elif path.startswith("/static/"):
-            self._static(path[len("/static/"):])
+            self._static(path[len("/static/") :])
         elif path == "/api/state":
             self._state()
         elif path == "/api/config":
@@ -291,8 +300,9 @@ class _Handler(BaseHTTPRequestHandler):
             log.warning("dashboard: camera_names failed: %s", exc)
             self._error(HTTPStatus.SERVICE_UNAVAILABLE, f"supervisor.camera_names failed: {type(exc).__name__}: {exc}")
             return
-        self._send_json(HTTPStatus.OK, {"camera_names": names, "refresh_ms": dashboard.refresh_ms,
-                                        "version": __version__})
+        self._send_json(
+            HTTPStatus.OK, {"camera_names": names, "refresh_ms": dashboard.refresh_ms, "version": __version__}
+        )
 
     def _state(self) -> None:
         dashboard = self.server.dashboard
@@ -308,7 +318,10 @@ class _Handler(BaseHTTPRequestHandler):
         finally:
             dashboard.call_slots.release()
         if not isinstance(snapshot, dict):
-            self._error(HTTPStatus.SERVICE_UNAVAILABLE, f"supervisor.snapshot() returned a {type(snapshot).__name__}, not a dict")
+            self._error(
+                HTTPStatus.SERVICE_UNAVAILABLE,
+                f"supervisor.snapshot() returned a {type(snapshot).__name__}, not a dict",
+            )
             return
         try:
             payload = _jsonable(snapshot)
@@ -334,7 +347,9 @@ class _Handler(BaseHTTPRequestHandler):
             jpeg = dashboard.supervisor.view_jpeg(index)
         except Exception as exc:
             log.warning("dashboard: view_jpeg(%d) failed: %s: %s", index, type(exc).__name__, exc)
-            self._error(HTTPStatus.SERVICE_UNAVAILABLE, f"supervisor.view_jpeg({index}) failed: {type(exc).__name__}: {exc}")
+            self._error(
+                HTTPStatus.SERVICE_UNAVAILABLE, f"supervisor.view_jpeg({index}) failed: {type(exc).__name__}: {exc}"
+            )
             return
         finally:
             dashboard.call_slots.release()
@@ -380,7 +395,9 @@ class _Handler(BaseHTTPRequestHandler):
             self._error(HTTPStatus.BAD_REQUEST, "Content-Length is not a number")
             return None
         if length < 0 or length > MAX_BODY_BYTES:
-            self._error(HTTPStatus.REQUEST_ENTITY_TOO_LARGE, f"request body must be 0..{MAX_BODY_BYTES} bytes, got {length}")
+            self._error(
+                HTTPStatus.REQUEST_ENTITY_TOO_LARGE, f"request body must be 0..{MAX_BODY_BYTES} bytes, got {length}"
+            )
             return None
         raw = self.rfile.read(length) if length else b""
         if not raw.strip():
@@ -400,7 +417,12 @@ class _Handler(BaseHTTPRequestHandler):
         if body is None:
             return
         reason = body.get("reason", "operator")
-        if not isinstance(reason, str) or not reason.strip() or len(reason) > MAX_REASON_CHARS or not reason.isprintable():
+        if (
+            not isinstance(reason, str)
+            or not reason.strip()
+            or len(reason) > MAX_REASON_CHARS
+            or not reason.isprintable()
+        ):
             self._error(HTTPStatus.BAD_REQUEST, f"reason must be printable text of 1..{MAX_REASON_CHARS} characters")
             return
         reason = reason.strip()
@@ -426,8 +448,14 @@ class _Handler(BaseHTTPRequestHandler):
         if accepted is True:
             self._send_json(HTTPStatus.OK, {"ok": True, "action": "reset"})
         else:
-            self._send_json(HTTPStatus.CONFLICT, {"ok": False, "action": "reset",
-                                                  "error": "reset refused by the supervisor (the cause of the fault may persist)"})
+            self._send_json(
+                HTTPStatus.CONFLICT,
+                {
+                    "ok": False,
+                    "action": "reset",
+                    "error": "reset refused by the supervisor (the cause of the fault may persist)",
+                },
+            )
 
 
 class DashboardServer:
@@ -456,23 +484,35 @@ class DashboardServer:
         A non-loopback ``host`` without a token, a short token, or a bad ``refresh_ms``.
     """
 
-    def __init__(self, supervisor, host: str = "127.0.0.1", port: int = 0, token: str | None = None,
-                 *, refresh_ms: int = 200):
+    def __init__(
+        self, supervisor, host: str = "127.0.0.1", port: int = 0, token: str | None = None, *, refresh_ms: int = 200
+    ):
         if token is not None:
-            if not isinstance(token, str) or len(token) < MIN_TOKEN_LENGTH or not token.isprintable() or token != token.strip():
-                raise ValueError(f"dashboard token must be printable text of at least {MIN_TOKEN_LENGTH} characters "
-                                 "without surrounding spaces (use assys.web.generate_token())")
+            if (
+                not isinstance(token, str)
+                or len(token) < MIN_TOKEN_LENGTH
+                or not token.isprintable()
+                or token != token.strip()
+            ):
+                raise ValueError(
+                    f"dashboard token must be printable text of at least {MIN_TOKEN_LENGTH} characters "
+                    "without surrounding spaces (use assys.web.generate_token())"
+                )
         if not is_loopback_host(host) and token is None:
-            raise ValueError(f"refusing to serve the dashboard on {host!r} without a token: the page can hold and "
-                             "reset the robot; pass token=generate_token() or bind 127.0.0.1")
+            raise ValueError(
+                f"refusing to serve the dashboard on {host!r} without a token: the page can hold and "
+                "reset the robot; pass token=generate_token() or bind 127.0.0.1"
+            )
         if not isinstance(port, int) or not 0 <= port <= 65535:
             raise ValueError(f"port must be 0..65535, got {port!r}")
         if not isinstance(refresh_ms, int) or not 50 <= refresh_ms <= 5000:
             raise ValueError(f"refresh_ms must be an int in 50..5000, got {refresh_ms!r}")
         for name in ("snapshot", "view_jpeg", "request_hold", "request_reset"):
             if not callable(getattr(supervisor, name, None)):
-                raise ValueError(f"supervisor has no callable {name}(); the dashboard needs snapshot, view_jpeg, "
-                                 "request_hold, request_reset and camera_names")
+                raise ValueError(
+                    f"supervisor has no callable {name}(); the dashboard needs snapshot, view_jpeg, "
+                    "request_hold, request_reset and camera_names"
+                )
         self.supervisor = supervisor
         self.host = host
         self.port = port
@@ -530,8 +570,9 @@ class DashboardServer:
             host = self.host.strip("[]")
             family = socket.AF_INET6 if ":" in host else socket.AF_INET
             self._httpd = _Server((host, self.port), _Handler, self, family)
-            self._thread = threading.Thread(target=self._httpd.serve_forever, kwargs={"poll_interval": 0.1},
-                                            name="assys-dashboard", daemon=True)
+            self._thread = threading.Thread(
+                target=self._httpd.serve_forever, kwargs={"poll_interval": 0.1}, name="assys-dashboard", daemon=True
+            )
             self._thread.start()
         log.info("dashboard serving at %s", self.url)
         return self.url

@@ -101,6 +101,7 @@ stubs: build
 	cd build && ../$(VENV)/bin/pybind11-stubgen assys._core -o stubs >/dev/null
 	(echo "# Generated from the compiled module by pybind11-stubgen (make stubs); do not edit by hand."; \
 	  cat build/stubs/assys/_core.pyi) > python/assys/_core.pyi
+	$(VENV)/bin/ruff check -q --fix python/assys/_core.pyi; $(VENV)/bin/ruff format -q python/assys/_core.pyi
 
 clean:
 	rm -rf build $(VENV)

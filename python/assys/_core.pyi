@@ -13,8 +13,13 @@ import numpy.typing
 
 __all__: list[str] = [
     "CameraModel",
+    "ChangeConfig",
+    "ChangeDetector",
+    "ClearanceModel",
     "CssParams",
     "MatchOptions",
+    "OccupancyGrid",
+    "RouteView",
     "ViewMatcher",
     "decompose_projection_matrix",
     "detect_corners_css",
@@ -22,6 +27,11 @@ __all__: list[str] = [
     "epipolar_lines",
     "fundamental_from_cameras",
     "intersect_lines",
+    "plan_arrays",
+    "python_norm",
+    "quat_rotate_towards",
+    "route_lengths",
+    "segment_box_distance",
     "triangulate",
 ]
 
@@ -220,6 +230,263 @@ class ViewMatcher:
     @property
     def num_views(self) -> int: ...
 
+class ClearanceModel:
+    """
+    C++ core of assys.avoidance.clearance.ClearanceModel (use that class).
+    """
+    def __init__(
+        self,
+        boxes: collections.abc.Sequence[
+            tuple[
+                typing.Annotated[collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], "FixedSize(3)"],
+                typing.Annotated[collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], "FixedSize(3)"],
+                typing.SupportsFloat | typing.SupportsIndex,
+            ]
+        ],
+        tool_length_mm: typing.SupportsFloat | typing.SupportsIndex,
+        tool_radius_mm: typing.SupportsFloat | typing.SupportsIndex,
+        clearance_mm: typing.SupportsFloat | typing.SupportsIndex,
+        floor_z_mm: typing.SupportsFloat | typing.SupportsIndex,
+        floor_clearance_mm: typing.SupportsFloat | typing.SupportsIndex,
+        reach_mm: typing.SupportsFloat | typing.SupportsIndex,
+        shoulder_height_mm: typing.SupportsFloat | typing.SupportsIndex,
+        wrist_offset_mm: typing.SupportsFloat | typing.SupportsIndex,
+    ) -> None: ...
+    def box_clearance(
+        self,
+        p: typing.Annotated[collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], "FixedSize(3)"],
+        q: typing.Annotated[collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], "FixedSize(4)"],
+    ) -> float:
+        """
+        Distance (mm) between the capsule surface and the nearest box (inf: none).
+        """
+    def box_point_distance(
+        self,
+        k: typing.SupportsInt | typing.SupportsIndex,
+        p: typing.Annotated[collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], "FixedSize(3)"],
+    ) -> float:
+        """
+        Distance (mm) of the world point p to box k (0 inside).
+        """
+    def box_segment_distance(
+        self,
+        k: typing.SupportsInt | typing.SupportsIndex,
+        p0: typing.Annotated[collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], "FixedSize(3)"],
+        p1: typing.Annotated[collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], "FixedSize(3)"],
+    ) -> float:
+        """
+        Exact distance (mm) of the world segment p0 p1 to box k.
+        """
+    def min_box_clearance(
+        self,
+        points: collections.abc.Sequence[
+            typing.Annotated[collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], "FixedSize(3)"]
+        ],
+        quats: collections.abc.Sequence[
+            typing.Annotated[collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], "FixedSize(4)"]
+        ],
+    ) -> float:
+        """
+        Smallest box_clearance over the poses (inf without boxes).
+        """
+    def motion_is_clear(
+        self,
+        p0: typing.Any,
+        q0: typing.Any,
+        p1: typing.Any,
+        q1: typing.Any,
+        resolution_mm: typing.SupportsFloat | typing.SupportsIndex = 0.02,
+        max_evaluations: typing.SupportsInt | typing.SupportsIndex = 4000,
+    ) -> tuple:
+        """
+        Certify the straight-line, slerp-orientation motion (p0, q0) -> (p1, q1): (ok, reason).
+        """
+    def nearest_box(
+        self, p: typing.Annotated[collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], "FixedSize(3)"]
+    ) -> tuple[int, float]:
+        """
+        (index, gap): the box whose grown surface is nearest to p, and that gap (-1, inf: none).
+        """
+    def pose_slacks(
+        self,
+        p: typing.Annotated[collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], "FixedSize(3)"],
+        q: typing.Annotated[collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], "FixedSize(4)"],
+    ) -> list[float]:
+        """
+        Exact slack of every constraint at one pose (boxes, floor, reach).
+        """
+    def slack(
+        self,
+        k: typing.SupportsInt | typing.SupportsIndex,
+        p: typing.Annotated[collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], "FixedSize(3)"],
+        z: typing.Annotated[collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], "FixedSize(3)"],
+        exact: bool = True,
+    ) -> float:
+        """
+        Slack (mm) of constraint k, TCP p, tool z axis z (exact=False: a cheap lower bound for boxes).
+        """
+    @property
+    def n_constraints(self) -> int: ...
+    @property
+    def required(self) -> float: ...
+    @property
+    def wrist_lever(self) -> float: ...
+
+class ChangeConfig:
+    """
+    Thresholds of the change detector (see assys/change_detection.hpp). Construct with keywords.
+    """
+    def __init__(self, **kwargs) -> None: ...
+    def to_dict(self) -> dict: ...
+    @property
+    def adapt_margin_px(self) -> int: ...
+    @property
+    def adapt_rate(self) -> float: ...
+    @property
+    def appear_noise_k(self) -> float: ...
+    @property
+    def colour_abs_tol(self) -> float: ...
+    @property
+    def colour_noise_k(self) -> float: ...
+    @property
+    def colour_rel_tol(self) -> float: ...
+    @property
+    def cv_ratio_max(self) -> float: ...
+    @property
+    def cv_ratio_min(self) -> float: ...
+    @property
+    def gain_cell_outlier(self) -> float: ...
+    @property
+    def gain_cells_x(self) -> int: ...
+    @property
+    def gain_cells_y(self) -> int: ...
+    @property
+    def gain_max(self) -> float: ...
+    @property
+    def gain_min(self) -> float: ...
+    @property
+    def gain_sample_stride(self) -> int: ...
+    @property
+    def learn_frames(self) -> int: ...
+    @property
+    def ncc_min(self) -> float: ...
+    @property
+    def noise_sigma(self) -> float: ...
+    @property
+    def saturation_level(self) -> int: ...
+    @property
+    def shadow_coarse_radius(self) -> int: ...
+    @property
+    def shadow_fg_margin_px(self) -> int: ...
+    @property
+    def shadow_max_factor(self) -> float: ...
+    @property
+    def shadow_min_factor(self) -> float: ...
+    @property
+    def shadow_ncc_min(self) -> float: ...
+    @property
+    def shadow_support(self) -> float: ...
+    @property
+    def shadow_texture_noise_k(self) -> float: ...
+    @property
+    def shadows(self) -> bool: ...
+    @property
+    def texture_noise_k(self) -> float: ...
+    @property
+    def window_radius(self) -> int: ...
+
+class ChangeDetector:
+    """
+    Per-camera change detector: learn, classify, adapt, relearn. Labels: 0 background, 1 foreground, 2 shadow, 3 unknown.
+    """
+    def __init__(
+        self,
+        rows: typing.SupportsInt | typing.SupportsIndex,
+        cols: typing.SupportsInt | typing.SupportsIndex,
+        config: ChangeConfig,
+    ) -> None: ...
+    def adapt(self, frame: numpy.typing.NDArray[numpy.uint8], labels: numpy.typing.NDArray[numpy.uint8]) -> None: ...
+    def classify(self, frame: numpy.typing.NDArray[numpy.uint8], unknown_mask: typing.Any = None) -> dict:
+        """
+        Labels of a uint8 BGR frame (HxWx3) and the gain field; unknown_mask: uint8 HxW, nonzero = unknown, or None.
+        """
+    def learn(self, frame: numpy.typing.NDArray[numpy.uint8]) -> None: ...
+    def relearn(self) -> None: ...
+    @property
+    def frames_learnt(self) -> int: ...
+    @property
+    def noise_sigma(self) -> tuple[float, float, float]: ...
+    @property
+    def ready(self) -> bool: ...
+
+class OccupancyGrid:
+    """
+    Conservative voxel occupancy of a guarded volume from per-pixel labels.
+    """
+    def __init__(
+        self,
+        cameras: collections.abc.Sequence[CameraModel],
+        min_mm: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"],
+        max_mm: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"],
+        voxel_mm: typing.SupportsFloat | typing.SupportsIndex = 20.0,
+        margin_px: typing.SupportsFloat | typing.SupportsIndex = 1.0,
+    ) -> None: ...
+    def pixel_table(self, camera: typing.SupportsInt | typing.SupportsIndex) -> numpy.typing.NDArray[numpy.int32]:
+        """
+        Flat pixel index (y * width + x) of each voxel centre, -1 where not in view.
+        """
+    def threshold_table(self, camera: typing.SupportsInt | typing.SupportsIndex) -> numpy.typing.NDArray[numpy.int32]:
+        """
+        Squared-distance threshold per voxel (free iff D^2 > it), -1 where not in view.
+        """
+    def update(self, labels: collections.abc.Sequence, robot_capsules: collections.abc.Sequence = []) -> tuple:
+        """
+        labels: one uint8 HxW array per camera -> (grid, evidence, clusters, timings_ms).
+        """
+    @property
+    def coverage(self) -> numpy.typing.NDArray[numpy.uint8]: ...
+    @property
+    def margin_px(self) -> float: ...
+    @property
+    def n_cameras(self) -> int: ...
+    @property
+    def origin_mm(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]: ...
+    @property
+    def saturation_px(self) -> int: ...
+    @property
+    def shape(self) -> tuple[int, int, int]: ...
+    @property
+    def voxel_mm(self) -> float: ...
+
+class RouteView:
+    """
+    The governing box seen from the TCP (assys/route.hpp governingView), for one plan.
+    """
+    def __init__(
+        self,
+        model: ClearanceModel,
+        influence_mm: typing.SupportsFloat | typing.SupportsIndex,
+        line_slack_mm: typing.SupportsFloat | typing.SupportsIndex,
+        far_mm: typing.SupportsFloat | typing.SupportsIndex = 1000000.0,
+    ) -> None: ...
+    def inputs(self, p: typing.Any, goal: typing.Any) -> tuple:
+        """
+        (k, ex, ey, ez, gap_px, gap_nx, gap_py, gap_ny, span_x, span_y, gap_top, gap_box, line_gap, way_top, way_turn): the governing box (-1: none) and the engine inputs (assys/route.hpp engineInputs).
+        """
+    def view(
+        self,
+        p: typing.Annotated[collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], "FixedSize(3)"],
+        goal: typing.Annotated[collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], "FixedSize(3)"],
+    ) -> tuple:
+        """
+        (k, gap) when no box is within the influence distance (k = -1), else (k, gap, u (3), ug (3), grown half sizes (3), line_gap, way_top, way_turn); way_* are 0 unless line_gap < 0.
+        """
+    @property
+    def corner_ok(self) -> list[typing.Annotated[list[bool], "FixedSize(4)"]]:
+        """
+        cornerReach of every box.
+        """
+
 def decompose_projection_matrix(P: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 4]"]) -> typing.Any:
     """
     P (3,4) -> (K, R, t) with K(2,2)=1, det R = +1; None if the left 3x3 block is singular.
@@ -261,6 +528,55 @@ def intersect_lines(
     (ok, point (2,), |sin angle|) of two normalized lines.
     """
 
+def plan_arrays(
+    model: ClearanceModel, points: typing.Any, quats: typing.Any, decimation: typing.SupportsInt | typing.SupportsIndex
+) -> tuple[
+    numpy.typing.NDArray[numpy.float64],
+    numpy.typing.NDArray[numpy.float64],
+    numpy.typing.NDArray[numpy.int64],
+    numpy.typing.NDArray[numpy.float64],
+    numpy.typing.NDArray[numpy.float64],
+    float,
+]:
+    """
+    (waypoints (N, 6), commands (M, 6), command rows (M,), increments (N-1, 5), rotations (N-1, 3), min clearance) of a plan's waypoints (assys/route.hpp planArrays).
+    """
+
+def python_norm(values: collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex]) -> float:
+    """
+    Correctly rounded sqrt(sum v^2) (as Python's math.hypot), 1 to 8 values.
+    """
+
+def quat_rotate_towards(
+    q: typing.Any, target_dir: typing.Any, max_angle_rad: typing.SupportsFloat | typing.SupportsIndex
+) -> tuple:
+    """
+    assys.transforms.quat_rotate_towards in C++ (the same numbers; the planner's inner loop).
+    """
+
+def route_lengths(
+    u: typing.Annotated[collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], "FixedSize(3)"],
+    g: typing.Annotated[collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], "FixedSize(3)"],
+    hx: typing.SupportsFloat | typing.SupportsIndex,
+    hy: typing.SupportsFloat | typing.SupportsIndex,
+    hz: typing.SupportsFloat | typing.SupportsIndex,
+    corner_ok: typing.Annotated[collections.abc.Sequence[bool], "FixedSize(4)"] = [True, True, True, True],
+) -> tuple[float, float, float]:
+    """
+    (top, ccw, cw) route lengths (mm) from u to g around the grown box |x| <= hx, |y| <= hy, z <= hz.
+    """
+
+def segment_box_distance(
+    p0: typing.Annotated[collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], "FixedSize(3)"],
+    p1: typing.Annotated[collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], "FixedSize(3)"],
+    center_mm: typing.Annotated[collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], "FixedSize(3)"],
+    size_mm: typing.Annotated[collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], "FixedSize(3)"],
+    yaw_deg: typing.SupportsFloat | typing.SupportsIndex,
+) -> float:
+    """
+    Exact distance (mm) between the world segment p0 p1 and a z-rotated box (0 when they meet).
+    """
+
 def triangulate(
     cameras: collections.abc.Sequence[CameraModel],
     pixels: collections.abc.Sequence[typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[m, 2]"]],
@@ -274,95 +590,5 @@ def triangulate(
     """
     N-view DLT: (points (N,3), reprojection_error (N,V), in_front (N,), valid (N,)).
     """
-
-class ClearanceModel:
-    """C++ core of assys.avoidance.clearance.ClearanceModel (use that class)."""
-    def __init__(
-        self,
-        boxes: collections.abc.Sequence[tuple[tuple[float, float, float], tuple[float, float, float], float]],
-        tool_length_mm: float,
-        tool_radius_mm: float,
-        clearance_mm: float,
-        floor_z_mm: float,
-        floor_clearance_mm: float,
-        reach_mm: float,
-        shoulder_height_mm: float,
-        wrist_offset_mm: float,
-    ) -> None: ...
-    def motion_is_clear(
-        self,
-        p0: tuple[float, float, float],
-        q0: tuple[float, float, float, float],
-        p1: tuple[float, float, float],
-        q1: tuple[float, float, float, float],
-        resolution_mm: float = 0.02,
-        max_evaluations: int = 4000,
-    ) -> tuple[bool, str]: ...
-    def slack(
-        self, k: int, p: tuple[float, float, float], z: tuple[float, float, float], exact: bool = True
-    ) -> float: ...
-    def pose_slacks(self, p: tuple[float, float, float], q: tuple[float, float, float, float]) -> list[float]: ...
-    def box_clearance(self, p: tuple[float, float, float], q: tuple[float, float, float, float]) -> float: ...
-    def min_box_clearance(
-        self,
-        points: collections.abc.Sequence[tuple[float, float, float]],
-        quats: collections.abc.Sequence[tuple[float, float, float, float]],
-    ) -> float: ...
-    def nearest_box(self, p: tuple[float, float, float]) -> tuple[int, float]: ...
-    def box_point_distance(self, k: int, p: tuple[float, float, float]) -> float: ...
-    def box_segment_distance(self, k: int, p0: tuple[float, float, float], p1: tuple[float, float, float]) -> float: ...
-    @property
-    def n_constraints(self) -> int: ...
-    @property
-    def required(self) -> float: ...
-    @property
-    def wrist_lever(self) -> float: ...
-
-def segment_box_distance(
-    p0: tuple[float, float, float],
-    p1: tuple[float, float, float],
-    center_mm: tuple[float, float, float],
-    size_mm: tuple[float, float, float],
-    yaw_deg: float,
-) -> float:
-    """
-    Exact distance (mm) between the world segment p0 p1 and a z-rotated box (0 when they meet).
-    """
-
-class RouteView:
-    """The governing box seen from the TCP (assys/route.hpp governingView), for one plan."""
-    def __init__(
-        self, model: ClearanceModel, influence_mm: float, line_slack_mm: float, far_mm: float = 1000000.0
-    ) -> None: ...
-    def view(self, p: tuple[float, float, float], goal: tuple[float, float, float]) -> tuple: ...
-    def inputs(self, p: tuple[float, float, float], goal: tuple[float, float, float]) -> tuple: ...
-    @property
-    def corner_ok(self) -> list[tuple[bool, bool, bool, bool]]: ...
-
-def route_lengths(
-    u: tuple[float, float, float],
-    g: tuple[float, float, float],
-    hx: float,
-    hy: float,
-    hz: float,
-    corner_ok: tuple[bool, bool, bool, bool] = (True, True, True, True),
-) -> tuple[float, float, float]: ...
-def quat_rotate_towards(
-    q: tuple[float, float, float, float], target_dir: tuple[float, float, float], max_angle_rad: float
-) -> tuple[float, float, float, float]: ...
-def python_norm(values: collections.abc.Sequence[float]) -> float: ...
-def plan_arrays(
-    model: ClearanceModel,
-    points: collections.abc.Sequence[tuple[float, float, float]],
-    quats: collections.abc.Sequence[tuple[float, float, float, float]],
-    decimation: int,
-) -> tuple[
-    numpy.typing.NDArray[numpy.float64],
-    numpy.typing.NDArray[numpy.float64],
-    numpy.typing.NDArray[numpy.int64],
-    numpy.typing.NDArray[numpy.float64],
-    numpy.typing.NDArray[numpy.float64],
-    float,
-]: ...
 
 __version__: str = "0.1.0"

@@ -104,9 +104,12 @@ class Box:
         c, s = self._frame[3], self._frame[4]
         return (c * v[0] - s * v[1], s * v[0] + c * v[1], v[2])
 
-    def corners(self) -> np.ndarray:
-        """The 8 corners (8, 3), world frame: bottom four counter-clockwise, then the top four."""
-        hx, hy, hz = self.size_mm / 2.0
+    def corners(self, grow_mm: float = 0.0) -> np.ndarray:
+        """The 8 corners (8, 3), world frame: bottom four counter-clockwise, then the top four.
+
+        ``grow_mm`` moves every face outwards by that much (the corners of the grown box).
+        """
+        hx, hy, hz = self.size_mm / 2.0 + grow_mm
         local = np.array(
             [
                 [-hx, -hy, -hz],

@@ -36,23 +36,6 @@ __all__ = ["shortest_path", "lower_bound_length"]
 _EDGES = [(0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7)]
 
 
-def _grown_corners(box: Box, inflate: float) -> np.ndarray:
-    hx, hy, hz = box.size_mm / 2.0 + inflate
-    local = np.array(
-        [
-            [-hx, -hy, -hz],
-            [hx, -hy, -hz],
-            [hx, hy, -hz],
-            [-hx, hy, -hz],
-            [-hx, -hy, hz],
-            [hx, -hy, hz],
-            [hx, hy, hz],
-            [-hx, hy, hz],
-        ]
-    )
-    return local @ rot_z(box.yaw_deg).T + box.center_mm
-
-
 def _blocked(a: np.ndarray, b: np.ndarray, boxes: Sequence[Box], inflate: float, eps: float = 1e-6) -> np.ndarray:
     """Whether each segment a[i] -> b[i] (n, 3) passes through the open interior of a grown box."""
     out = np.zeros(len(a), dtype=bool)
@@ -112,7 +95,7 @@ def shortest_path(
     nodes: List[np.ndarray] = [start, goal]
     edge_of: List[Tuple[np.ndarray, np.ndarray]] = [(start, start), (goal, goal)]
     for box in boxes:
-        c = _grown_corners(box, inflate_mm)
+        c = box.corners(grow_mm=inflate_mm)
         for i, j in _EDGES:
             a, b = c[i], c[j]
             if max(a[2], b[2]) < floor_z_mm:

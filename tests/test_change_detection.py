@@ -262,6 +262,30 @@ def test_cast_shadows_are_shadow(floors):
             assert np.mean(res.labels[outside] == FOREGROUND) <= 0.001
 
 
+def test_shadow_over_most_of_the_view_is_not_an_exposure_change(floors):
+    """A shadow (factor 0.6) over about 60 % of the view, in the first frame after learning:
+    shadows only darken, so the gain field must follow the lit floor, not the shadowed majority
+    (else the lit floor reads too bright and turns FOREGROUND: 98 % of it with per-cell medians
+    and a fit started from their median). Beyond about 70 % of the cells the shadow wins (see
+    docs/change-detection.md: still FOREGROUND, never less)."""
+    rng = np.random.default_rng(43)
+    for cam, floor in enumerate(floors):
+        det = learnt(floor, rng)
+        cut = int(rng.uniform(0.58, 0.62) * W)
+        truth = np.zeros((H, W), bool)
+        truth[:, :cut] = True
+        img = floor.astype(np.float32)
+        img[truth] *= 0.6
+        res = det.classify(finish(img, rng, gain_field(rng, 0.5), jitter(rng)))
+        lit = np.zeros((H, W), bool)
+        lit[:, cut + 12:] = True
+        fg = np.mean(res.labels[lit] == FOREGROUND)
+        assert fg <= 0.01, f"cam {cam}: {100 * fg:.1f} % of the lit floor FOREGROUND (gain {res.gain_median})"
+        inner = eroded(truth, 10)
+        free = np.mean(np.isin(res.labels[inner], (BACKGROUND, SHADOW)))
+        assert free >= 0.9, f"cam {cam}: only {100 * free:.1f} % of the shadow interior free"
+
+
 def test_dark_obstacle_with_its_shadow_is_never_shadow(renderer, floors):
     rng = np.random.default_rng(42)
     for cam, floor in enumerate(floors):

@@ -24,7 +24,7 @@ CORE_SOURCES := CMakeLists.txt pyproject.toml $(shell find cpp bench/cpp -type f
 demo: build
 	$(VENV)/bin/assys demo --headless --duration $(DEMO_DURATION)
 
-test: build
+test: lint build
 	ctest --test-dir $(BUILD_DIR) --output-on-failure
 	$(PY) -m pytest -q
 
@@ -32,7 +32,8 @@ test: build
 lint: $(STAMPS)/lint-tools
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
-	clang-format --dry-run --Werror $(CPP_FILES)
+	@echo "clang-format --dry-run --Werror <$(words $(CPP_FILES)) C++ files>"
+	@clang-format --dry-run --Werror $(CPP_FILES)
 
 format: $(STAMPS)/lint-tools
 	$(VENV)/bin/ruff check --fix .

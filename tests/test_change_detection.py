@@ -14,8 +14,7 @@ import numpy as np
 import pytest
 
 from assys.box import Box
-from assys.perception.change import (BACKGROUND, FOREGROUND, SHADOW, UNKNOWN, ChangeConfig, ChangeDetector,
-                                     ChangeResult)
+from assys.perception.change import BACKGROUND, FOREGROUND, SHADOW, UNKNOWN, ChangeConfig, ChangeDetector, ChangeResult
 from assys.sim import CellScene, Renderer, RenderOptions, default_rig
 
 H, W = 480, 640
@@ -85,6 +84,7 @@ def rendered_obstacle(renderer, cam, box, colour):
 
 # ---------------------------------------------------------------------------------------- API
 
+
 def test_label_codes_follow_the_interface():
     assert (BACKGROUND, FOREGROUND, SHADOW, UNKNOWN) == (0, 1, 2, 3)
 
@@ -95,8 +95,10 @@ def test_python_config_defaults_are_the_cpp_defaults():
     assert ChangeConfig().to_core().to_dict() == _core.ChangeConfig().to_dict()
 
 
-@pytest.mark.parametrize("field, value", [("learn_frames", 0), ("ncc_min", 1.5), ("window_radius", 0),
-                                          ("shadow_max_factor", 1.2), ("gain_min", 2.0)])
+@pytest.mark.parametrize(
+    "field, value",
+    [("learn_frames", 0), ("ncc_min", 1.5), ("window_radius", 0), ("shadow_max_factor", 1.2), ("gain_min", 2.0)],
+)
 def test_config_out_of_range_names_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         ChangeConfig(**{field: value})
@@ -141,10 +143,11 @@ def test_result_fields(floors):
 
 # ------------------------------------------------------------------ false alarms: empty cell
 
+
 def test_empty_frames_with_exposure_and_jitter_have_almost_no_foreground(floors):
     rng = np.random.default_rng(11)
     worst = 0.0
-    for cam, floor in enumerate(floors):
+    for _cam, floor in enumerate(floors):
         det = learnt(floor, rng)
         for _ in range(6):
             res = det.classify(finish(floor, rng, gain_field(rng), jitter(rng)))
@@ -231,6 +234,7 @@ def test_floor_grey_flat_patch_on_textured_floor_is_foreground(floors):
 
 # --------------------------------------------------------------------------------- shadows
 
+
 def shadow_polygon(rng):
     c = rng.uniform([170, 170], [470, 310])
     corners = np.array([[-90, -70], [90, -70], [90, 70], [-90, 70]], float) + rng.uniform(-25, 25, (4, 2))
@@ -278,7 +282,7 @@ def test_shadow_over_most_of_the_view_is_not_an_exposure_change(floors):
         img[truth] *= 0.6
         res = det.classify(finish(img, rng, gain_field(rng, 0.5), jitter(rng)))
         lit = np.zeros((H, W), bool)
-        lit[:, cut + 12:] = True
+        lit[:, cut + 12 :] = True
         fg = np.mean(res.labels[lit] == FOREGROUND)
         assert fg <= 0.01, f"cam {cam}: {100 * fg:.1f} % of the lit floor FOREGROUND (gain {res.gain_median})"
         inner = eroded(truth, 10)
@@ -290,7 +294,7 @@ def test_dark_obstacle_with_its_shadow_is_never_shadow(renderer, floors):
     rng = np.random.default_rng(42)
     for cam, floor in enumerate(floors):
         det = learnt(floor, rng)
-        for k in range(3):
+        for _k in range(3):
             x, y = rng.uniform([700.0, -300.0], [1100.0, 300.0])
             box = Box.on_floor(x, y, (180.0, 180.0, 500.0), rng.uniform(0.0, 90.0))
             img, _, truth = rendered_obstacle(renderer, cam, box, (45, 45, 50))
@@ -308,6 +312,7 @@ def test_dark_obstacle_with_its_shadow_is_never_shadow(renderer, floors):
 
 
 # ------------------------------------------------------------------- unknown, saturation, gain
+
 
 def test_arm_mask_is_unknown_not_background(floors):
     rng = np.random.default_rng(51)
@@ -342,6 +347,7 @@ def test_covered_camera_is_all_foreground(floors):
 
 
 # ---------------------------------------------------------------- adaptation and relearning
+
 
 def test_still_obstacle_stays_foreground_after_1000_adapts(renderer, floors):
     rng = np.random.default_rng(61)
@@ -396,6 +402,7 @@ def test_relearn_forgets_and_learns_the_new_cell(floors):
 
 
 # ----------------------------------------------------------- the simulator's issue-12 scenes
+
 
 def test_sim_test_pieces_are_seen_and_never_shadow():
     """assys.sim detection scenes (cylinders of 70 / 200 mm in the floor's grey, dark or light,

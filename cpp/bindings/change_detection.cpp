@@ -85,10 +85,10 @@ void register_change_detection(py::module_& m) {
     for (auto item : kwargs) {
       const std::string key = py::str(item.first);
       bool known = false;
-#define ASSYS_ASSIGN(name)                                                   \
-  if (key == #name) {                                                        \
-    c.name = item.second.cast<decltype(assys::ChangeConfig::name)>();        \
-    known = true;                                                            \
+#define ASSYS_ASSIGN(name)                                            \
+  if (key == #name) {                                                 \
+    c.name = item.second.cast<decltype(assys::ChangeConfig::name)>(); \
+    known = true;                                                     \
   }
       ASSYS_CHANGE_FIELDS(ASSYS_ASSIGN)
 #undef ASSYS_ASSIGN
@@ -150,7 +150,8 @@ void register_change_detection(py::module_& m) {
               unknown_arr = py::reinterpret_borrow<Image>(unknown);
               mask = maskView(unknown_arr, d, "classify", "unknown_mask");
             }
-            py::array_t<uint8_t> labels({static_cast<py::ssize_t>(d.rows()), static_cast<py::ssize_t>(d.cols())});
+            py::array_t<uint8_t> labels(
+                {static_cast<py::ssize_t>(d.rows()), static_cast<py::ssize_t>(d.cols())});
             cv::Mat out(d.rows(), d.cols(), CV_8UC1, labels.mutable_data());
             assys::ChangeInfo info;
             try {
@@ -162,8 +163,10 @@ void register_change_detection(py::module_& m) {
               throw std::runtime_error(std::string("classify: OpenCV failed: ") + e.what());
             }
             py::array_t<float> cells({static_cast<py::ssize_t>(info.gain_cells.rows),
-                                      static_cast<py::ssize_t>(info.gain_cells.cols), static_cast<py::ssize_t>(3)});
-            std::memcpy(cells.mutable_data(), info.gain_cells.data, info.gain_cells.total() * 3 * sizeof(float));
+                                      static_cast<py::ssize_t>(info.gain_cells.cols),
+                                      static_cast<py::ssize_t>(3)});
+            std::memcpy(cells.mutable_data(), info.gain_cells.data,
+                        info.gain_cells.total() * 3 * sizeof(float));
             py::dict timings;
             timings["gain"] = info.timings.gain_ms;
             timings["structure"] = info.timings.structure_ms;
@@ -172,7 +175,8 @@ void register_change_detection(py::module_& m) {
             py::dict result;
             result["labels"] = labels;
             result["gain_cells"] = cells;
-            result["gain_median"] = py::make_tuple(info.gain_median[0], info.gain_median[1], info.gain_median[2]);
+            result["gain_median"] =
+                py::make_tuple(info.gain_median[0], info.gain_median[1], info.gain_median[2]);
             result["gain_samples"] = info.gain_samples;
             result["gain_valid"] = info.gain_valid;
             result["timings_ms"] = timings;

@@ -80,7 +80,12 @@ std::vector<double> robustQuadraticFit(const std::vector<double>& values, const 
   double coef[6] = {med, 0, 0, 0, 0, 0};
   const int n_terms = n >= 12 ? 6 : 1;
   auto basis = [](double x, double y, double* b) {
-    b[0] = 1; b[1] = x; b[2] = y; b[3] = x * x; b[4] = x * y; b[5] = y * y;
+    b[0] = 1;
+    b[1] = x;
+    b[2] = y;
+    b[3] = x * x;
+    b[4] = x * y;
+    b[5] = y * y;
   };
   auto eval = [&](double x, double y) {
     double b[6];
@@ -107,7 +112,7 @@ std::vector<double> robustQuadraticFit(const std::vector<double>& values, const 
         }
         wsum += w;
       }
-      if (wsum < 8.0) break;  // too few inliers for a quadratic: keep the previous fit
+      if (wsum < 8.0) break;                        // too few inliers for a quadratic: keep the previous fit
       for (int p = 0; p < 6; ++p) a(p, p) += 1e-6;  // tiny ridge: a grid row of cells may be missing
       cv::Vec6d sol;
       if (!cv::solve(a, rhs, sol, cv::DECOMP_CHOLESKY)) break;
@@ -118,7 +123,6 @@ std::vector<double> robustQuadraticFit(const std::vector<double>& values, const 
   for (size_t i = 0; i < grid_x.size(); ++i) out[i] = eval(grid_x[i], grid_y[i]);
   return out;
 }
-
 
 // Half-resolution grey image for the structure test: luminance (cv::COLOR_BGR2GRAY), pyrDown, then
 // a 3x3 Gaussian: about 2 px (full resolution) of low-pass in all. Without it, pixel-scale grain
@@ -140,7 +144,9 @@ void windowMoments(const cv::Mat& a, const cv::Mat& b, int r, cv::Mat& mean_a, c
   mean_a.create(rows, cols, CV_32F);
   mean_aa.create(rows, cols, CV_32F);
   mean_ab.create(rows, cols, CV_32F);
-  auto refl = [](int i, int n) { return i < 0 ? std::min(-i, n - 1) : (i >= n ? std::max(2 * n - 2 - i, 0) : i); };
+  auto refl = [](int i, int n) {
+    return i < 0 ? std::min(-i, n - 1) : (i >= n ? std::max(2 * n - 2 - i, 0) : i);
+  };
   scratch.assign(3 * static_cast<size_t>(cols), 0.0f);
   float* __restrict s1 = scratch.data();
   float* __restrict s2 = s1 + cols;
@@ -191,11 +197,11 @@ constexpr uint8_t kShadowCandidate = 4;
 // The per-pixel colour test of classify() on 16 pixels at a time (OpenCV universal intrinsics:
 // SSE2 / NEON); the same arithmetic as the scalar loop after it, which finishes the row.
 // @return the first column not done
-int colourRowSimd(const uint8_t* fb, const uint8_t* fg, const uint8_t* fr, const uint8_t* lb, const uint8_t* lg,
-                  const uint8_t* lr, const uint8_t* hb, const uint8_t* hg, const uint8_t* hr, const float* gb,
-                  const float* gg, const float* gr, const uint8_t* un, const uint8_t* flag_half,
-                  const uint8_t* sok_half, uint8_t* out, int cols, const float nk[3], float rlo, float rhi, float sat,
-                  bool& any_candidate) {
+int colourRowSimd(const uint8_t* fb, const uint8_t* fg, const uint8_t* fr, const uint8_t* lb,
+                  const uint8_t* lg, const uint8_t* lr, const uint8_t* hb, const uint8_t* hg,
+                  const uint8_t* hr, const float* gb, const float* gg, const float* gr, const uint8_t* un,
+                  const uint8_t* flag_half, const uint8_t* sok_half, uint8_t* out, int cols,
+                  const float nk[3], float rlo, float rhi, float sat, bool& any_candidate) {
   using namespace cv;
   const v_float32x4 vsat = v_setall_f32(sat), vlo = v_setall_f32(rlo), vhi = v_setall_f32(rhi);
   const v_uint8x16 zero = v_setzero_u8(), one = v_setall_u8(kFg), three = v_setall_u8(kUn),
@@ -317,9 +323,8 @@ void ChangeDetector::relearn() {
 void ChangeDetector::checkFrame(const cv::Mat& frame, const char* what) const {
   if (frame.type() != CV_8UC3 || frame.rows != rows_ || frame.cols != cols_) {
     std::ostringstream s;
-    s << "ChangeDetector." << what << ": frame must be uint8 BGR " << rows_ << "x" << cols_
-      << "x3, got " << frame.rows << "x" << frame.cols << "x" << frame.channels() << " of depth "
-      << frame.depth();
+    s << "ChangeDetector." << what << ": frame must be uint8 BGR " << rows_ << "x" << cols_ << "x3, got "
+      << frame.rows << "x" << frame.cols << "x" << frame.channels() << " of depth " << frame.depth();
     throw std::invalid_argument(s.str());
   }
 }
@@ -360,7 +365,8 @@ void ChangeDetector::buildModel(bool from_sums) {
         std::vector<float> v;
         v.reserve(sub.total() / 16 + 1);
         for (int y = 0; y < rows_; y += 4)
-          for (int x = 0; x < cols_; x += 4) v.push_back(static_cast<float>(std::max(0.0, sub.at<double>(y, x))));
+          for (int x = 0; x < cols_; x += 4)
+            v.push_back(static_cast<float>(std::max(0.0, sub.at<double>(y, x))));
         // Unbiased: the sample variance of n frames around their own mean is (n-1)/n of sigma^2.
         noise_[c] = std::max(0.5 * config_.noise_sigma, std::sqrt(medianOf(v) * n / (n - 1)));
       }
@@ -368,7 +374,8 @@ void ChangeDetector::buildModel(bool from_sums) {
       cv::Mat vh = sum_sq_half_ / n - mh.mul(mh);
       std::vector<float> v;
       for (int y = 0; y < vh.rows; y += 2)
-        for (int x = 0; x < vh.cols; x += 2) v.push_back(static_cast<float>(std::max(0.0, vh.at<double>(y, x))));
+        for (int x = 0; x < vh.cols; x += 2)
+          v.push_back(static_cast<float>(std::max(0.0, vh.at<double>(y, x))));
       noise_half_ = std::max(0.1 * config_.noise_sigma, std::sqrt(medianOf(v) * n / (n - 1)));
     } else {
       noise_ = cv::Vec3d::all(config_.noise_sigma);
@@ -522,8 +529,8 @@ void ChangeDetector::classify(const cv::Mat& frame_bgr, const cv::Mat& unknown_m
                               ChangeInfo& info) {
   if (!ready()) {
     std::ostringstream s;
-    s << "ChangeDetector.classify: background not learnt yet (" << learnt_ << " of "
-      << config_.learn_frames << " frames)";
+    s << "ChangeDetector.classify: background not learnt yet (" << learnt_ << " of " << config_.learn_frames
+      << " frames)";
     throw std::logic_error(s.str());
   }
   checkFrame(frame_bgr, "classify");
@@ -551,7 +558,8 @@ void ChangeDetector::classify(const cv::Mat& frame_bgr, const cv::Mat& unknown_m
   {
     const float n2 = static_cast<float>(noise_half_ * noise_half_);
     const float tex2 = static_cast<float>(config_.texture_noise_k * config_.texture_noise_k) * n2;
-    const float sh_tex2 = static_cast<float>(config_.shadow_texture_noise_k * config_.shadow_texture_noise_k) * n2;
+    const float sh_tex2 =
+        static_cast<float>(config_.shadow_texture_noise_k * config_.shadow_texture_noise_k) * n2;
     const float app2 = static_cast<float>(config_.appear_noise_k * config_.appear_noise_k) * n2;
     const float ncc_min = static_cast<float>(config_.ncc_min);
     const float ncc_min2 = ncc_min * ncc_min;
@@ -577,7 +585,8 @@ void ChangeDetector::classify(const cv::Mat& frame_bgr, const cv::Mat& unknown_m
         // The same arithmetic as the scalar loop below, four windows at a time.
         using namespace cv;
         const v_float32x4 one = v_setall_f32(1.0f), half = v_setall_f32(0.5f), zero = v_setzero_f32();
-        const v_float32x4 vtex2 = v_setall_f32(tex2), vsh_tex2 = v_setall_f32(sh_tex2), vapp2 = v_setall_f32(app2);
+        const v_float32x4 vtex2 = v_setall_f32(tex2), vsh_tex2 = v_setall_f32(sh_tex2),
+                          vapp2 = v_setall_f32(app2);
         const v_float32x4 vncc2 = v_setall_f32(ncc_min2), vsh_ncc2 = v_setall_f32(sh_ncc2);
         const v_float32x4 vlo2 = v_setall_f32(lo2), vhi2 = v_setall_f32(hi2);
         const v_float32x4 vrmin = v_setall_f32(rmin), vrmax = v_setall_f32(rmax);
@@ -607,7 +616,8 @@ void ChangeDetector::classify(const cv::Mat& frame_bgr, const cv::Mat& unknown_m
             // changed = textured ? !(ncc_ok & cv_ok) : changed_flat
             const v_float32x4 changed = v_select(textured, ~unchanged_textured, changed_flat);
             const v_float32x4 shadow = vshadows & textured & ~changed & ncc_shadow &
-                                       (var_b_seen >= vsh_tex2) & (var_f >= vsh_tex2) & (r >= vrmin) & (r <= vrmax);
+                                       (var_b_seen >= vsh_tex2) & (var_f >= vsh_tex2) & (r >= vrmin) &
+                                       (r <= vrmax);
             changed_i[j] = v_reinterpret_as_s32(changed);
             shadow_i[j] = v_reinterpret_as_s32(shadow);
           }
@@ -666,7 +676,8 @@ void ChangeDetector::classify(const cv::Mat& frame_bgr, const cv::Mat& unknown_m
   if (coarse) {
     // Coarse shadow windows (see ChangeConfig::shadow_coarse_radius), before the fine flags are
     // dilated: a coarse candidate's own fine window must be unchanged with its factor in range.
-    windowMoments(f_half_, bg_half_, config_.shadow_coarse_radius, fc_mu_, fc_sq_, fc_cross_, moments_scratch_);
+    windowMoments(f_half_, bg_half_, config_.shadow_coarse_radius, fc_mu_, fc_sq_, fc_cross_,
+                  moments_scratch_);
     coarse_ok_.create(hr, hc, CV_8UC1);
     const float sh_tex2 = static_cast<float>(config_.shadow_texture_noise_k * config_.shadow_texture_noise_k *
                                              noise_half_ * noise_half_);
@@ -728,8 +739,9 @@ void ChangeDetector::classify(const cv::Mat& frame_bgr, const cv::Mat& unknown_m
         const bool ncc = (cov >= 0) & (cov * cov >= sh_ncc2 * var_f * var_b);
         const float lhs = var_f * mu_b * mu_b, rhs = var_b * mu_f * mu_f;
         const bool cv_ok = (lhs >= lo2 * rhs) & (lhs <= hi2 * rhs);
-        ok[x] = static_cast<uint8_t>((flag[x] == 0) & (rho[x] >= rmin) & (rho[x] <= rmax) & (r >= rmin) &
-                                     (r <= rmax) & ncc & cv_ok & (r * r * var_b >= sh_tex2) & (var_f >= sh_tex2));
+        ok[x] =
+            static_cast<uint8_t>((flag[x] == 0) & (rho[x] >= rmin) & (rho[x] <= rmax) & (r >= rmin) &
+                                 (r <= rmax) & ncc & cv_ok & (r * r * var_b >= sh_tex2) & (var_f >= sh_tex2));
       }
     }
   }
@@ -752,7 +764,8 @@ void ChangeDetector::classify(const cv::Mat& frame_bgr, const cv::Mat& unknown_m
   const float rlo = 1.0f - rel, rhi = 1.0f + rel;
   const float sat = static_cast<float>(config_.saturation_level);
   float nk[3];
-  for (int c = 0; c < 3; ++c) nk[c] = static_cast<float>(config_.colour_noise_k * noise_[c] + config_.colour_abs_tol);
+  for (int c = 0; c < 3; ++c)
+    nk[c] = static_cast<float>(config_.colour_noise_k * noise_[c] + config_.colour_abs_tol);
   // Everything per pixel on unit-stride rows: frame planes, envelope planes, half-res structure
   // flags expanded to full width, the gain rows (quarter resolution, nearest neighbour).
   cv::split(frame_bgr, frame_planes_);
@@ -789,8 +802,8 @@ void ChangeDetector::classify(const cv::Mat& frame_bgr, const cv::Mat& unknown_m
     int x0 = 0;
     bool candidates = false;
 #if CV_SIMD128
-    x0 = colourRowSimd(fb, fg, fr, lb, lg, lr, hb, hg, hrr, gb, gg, gr, un, flag, sok, out, cols, nk, rlo, rhi, sat,
-                       candidates);
+    x0 = colourRowSimd(fb, fg, fr, lb, lg, lr, hb, hg, hrr, gb, gg, gr, un, flag, sok, out, cols, nk, rlo,
+                       rhi, sat, candidates);
 #endif
     for (int x = x0; x < cols; ++x) {
       const float vb = fb[x], vg = fg[x], vr = fr[x];
@@ -798,7 +811,8 @@ void ChangeDetector::classify(const cv::Mat& frame_bgr, const cv::Mat& unknown_m
       const bool in = (vb >= gb[x] * lb[x] * rlo - nk[0]) & (vb <= ehb * rhi + nk[0]) &
                       (vg >= gg[x] * lg[x] * rlo - nk[1]) & (vg <= ehg * rhi + nk[1]) &
                       (vr >= gr[x] * lr[x] * rlo - nk[2]) & (vr <= ehr * rhi + nk[2]);
-      const bool saturated = ((vb >= sat) & (ehb >= sat)) | ((vg >= sat) & (ehg >= sat)) | ((vr >= sat) & (ehr >= sat));
+      const bool saturated =
+          ((vb >= sat) & (ehb >= sat)) | ((vg >= sat) & (ehg >= sat)) | ((vr >= sat) & (ehr >= sat));
       uint8_t label = in ? kBg : (sok[x >> 1] ? kShadowCandidate : kFg);
       label = flag[x >> 1] ? kFg : label;
       out[x] = (saturated || un[x] != 0) ? kUn : label;
@@ -843,8 +857,8 @@ void ChangeDetector::adapt(const cv::Mat& frame_bgr, const cv::Mat& labels) {
   checkFrame(frame_bgr, "adapt");
   if (labels.type() != CV_8UC1 || labels.rows != rows_ || labels.cols != cols_) {
     std::ostringstream s;
-    s << "ChangeDetector.adapt: labels must be uint8 " << rows_ << "x" << cols_ << ", got "
-      << labels.rows << "x" << labels.cols << "x" << labels.channels();
+    s << "ChangeDetector.adapt: labels must be uint8 " << rows_ << "x" << cols_ << ", got " << labels.rows
+      << "x" << labels.cols << "x" << labels.channels();
     throw std::invalid_argument(s.str());
   }
   if (!ready() || gain_full_.empty())

@@ -13,7 +13,8 @@
 //   2. Colour test (full resolution): each channel must lie inside the gain-compensated
 //      background's 3x3 min/max envelope, widened by a noise tolerance. The envelope makes a
 //      sub-pixel (<= 0.5 px) camera jitter invisible: a shifted pixel lies between neighbours.
-//   3. Structure test (half resolution: luminance averaged over 2x2 blocks): zero-mean normalised cross-correlation (ZNCC) of
+//   3. Structure test (half resolution: luminance averaged over 2x2 blocks): zero-mean normalised
+//   cross-correlation (ZNCC) of
 //      small windows via box filters (Lewis, "Fast normalized cross-correlation", Vision
 //      Interface 1995), and the coefficient of variation sigma/mu of frame vs background — a
 //      uniform patch where the background had texture, texture where it had none, or different
@@ -116,10 +117,10 @@ struct ChangeTimings {
 
 // What classify() measured besides the labels.
 struct ChangeInfo {
-  cv::Mat gain_cells;     // CV_32FC3, gain_cells_y x gain_cells_x: per-cell BGR gain (frame/bg)
-  cv::Vec3d gain_median;  // median BGR gain over the cells
-  int gain_samples = 0;   // pixels used for the gain field
-  bool gain_valid = true; // false if a gain fell outside [gain_min, gain_max] (labels: FOREGROUND)
+  cv::Mat gain_cells;      // CV_32FC3, gain_cells_y x gain_cells_x: per-cell BGR gain (frame/bg)
+  cv::Vec3d gain_median;   // median BGR gain over the cells
+  int gain_samples = 0;    // pixels used for the gain field
+  bool gain_valid = true;  // false if a gain fell outside [gain_min, gain_max] (labels: FOREGROUND)
   ChangeTimings timings;
 };
 
@@ -140,8 +141,7 @@ class ChangeDetector {
   // @param labels        output CV_8UC1 rows x cols (PixelLabel codes); (re)allocated
   // @param info          output: gain field and timings
   // Throws std::logic_error if not ready(), std::invalid_argument on bad shapes / types.
-  void classify(const cv::Mat& frame_bgr, const cv::Mat& unknown_mask, cv::Mat& labels,
-                ChangeInfo& info);
+  void classify(const cv::Mat& frame_bgr, const cv::Mat& unknown_mask, cv::Mat& labels, ChangeInfo& info);
 
   // Slow update of the background where labels == BACKGROUND and no other label lies within
   // adapt_margin_px. @param labels  CV_8UC1 rows x cols as classify() returned for this frame.
@@ -162,17 +162,18 @@ class ChangeDetector {
   int rows_, cols_;
   ChangeConfig config_;
   int learnt_ = 0;
-  cv::Mat sum_, sum_sq_;       // CV_64FC3 accumulators while learning
-  cv::Mat mean_;               // CV_32FC3 background mean
+  cv::Mat sum_, sum_sq_;             // CV_64FC3 accumulators while learning
+  cv::Mat mean_;                     // CV_32FC3 background mean
   cv::Mat env_min_[3], env_max_[3];  // CV_8U planes (B, G, R): 3x3 envelope of the mean
-  cv::Mat bg_half_;            // CV_32F half-res grey background
-  cv::Mat bg_mu_, bg_var_;     // CV_32F window mean / variance of bg_half_
-  cv::Mat bgc_mu_, bgc_var_;   // the same over the coarse shadow windows (shadow_coarse_radius)
-  cv::Mat prev_labels_;        // CV_8UC1 labels of the previous classify (gain sampling)
+  cv::Mat bg_half_;                  // CV_32F half-res grey background
+  cv::Mat bg_mu_, bg_var_;           // CV_32F window mean / variance of bg_half_
+  cv::Mat bgc_mu_, bgc_var_;         // the same over the coarse shadow windows (shadow_coarse_radius)
+  cv::Mat prev_labels_;              // CV_8UC1 labels of the previous classify (gain sampling)
   cv::Vec3d noise_{2.0, 2.0, 2.0};
-  double noise_half_ = 1.0;    // noise of the half-res grey image
+  double noise_half_ = 1.0;  // noise of the half-res grey image
   // Scratch buffers reused frame to frame (no allocation in the steady state).
-  cv::Mat gain_full_ /* quarter resolution, CV_32FC3 */, gain_half_grey_, grey_, f_half_, f_mu_, f_sq_, f_cross_, tmp_;
+  cv::Mat gain_full_ /* quarter resolution, CV_32FC3 */, gain_half_grey_, grey_, f_half_, f_mu_, f_sq_,
+      f_cross_, tmp_;
   cv::Mat fc_mu_, fc_sq_, fc_cross_, coarse_ok_, coarse_count_;
   cv::Mat struct_flag_, shadow_ok_, shadow_count_, rho_half_, near_fg_;
   cv::Mat adapt_block_, adapt_src_, adapt_gain_;
@@ -182,7 +183,8 @@ class ChangeDetector {
   cv::Mat sum_half_, sum_sq_half_;  // CV_64F half-res grey accumulators (noise of the structure test)
   std::vector<std::vector<float>> cell_ratios_;
   std::vector<float> rough_;
-  double gain_hint_ = 1.0;  // highest channel gain of the last frame (where sampling must stop)  // per cell and channel: sampled frame/bg ratios
+  double gain_hint_ = 1.0;  // highest channel gain of the last frame (where sampling must stop)  // per cell
+                            // and channel: sampled frame/bg ratios
 };
 
 }  // namespace assys

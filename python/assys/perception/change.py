@@ -35,8 +35,16 @@ import numpy as np
 
 from .. import _core
 
-__all__ = ["BACKGROUND", "FOREGROUND", "SHADOW", "UNKNOWN", "LABEL_NAMES", "ChangeConfig", "ChangeResult",
-           "ChangeDetector"]
+__all__ = [
+    "BACKGROUND",
+    "FOREGROUND",
+    "SHADOW",
+    "UNKNOWN",
+    "LABEL_NAMES",
+    "ChangeConfig",
+    "ChangeResult",
+    "ChangeDetector",
+]
 
 BACKGROUND = 0
 FOREGROUND = 1
@@ -130,15 +138,19 @@ class ChangeResult:
 
 def _frame(frame, shape, what: str) -> np.ndarray:
     if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8 or frame.shape != (*shape, 3):
-        raise ValueError(f"{what}: frame must be a uint8 BGR array of shape {(*shape, 3)}, got "
-                         f"{getattr(frame, 'dtype', type(frame).__name__)} {getattr(frame, 'shape', '')}")
+        raise ValueError(
+            f"{what}: frame must be a uint8 BGR array of shape {(*shape, 3)}, got "
+            f"{getattr(frame, 'dtype', type(frame).__name__)} {getattr(frame, 'shape', '')}"
+        )
     return np.ascontiguousarray(frame)
 
 
 def _mask(mask, shape, what: str, name: str) -> np.ndarray:
     if not isinstance(mask, np.ndarray) or mask.shape != tuple(shape) or mask.dtype not in (np.uint8, np.bool_):
-        raise ValueError(f"{what}: {name} must be a uint8 or bool array of shape {tuple(shape)}, got "
-                         f"{getattr(mask, 'dtype', type(mask).__name__)} {getattr(mask, 'shape', '')}")
+        raise ValueError(
+            f"{what}: {name} must be a uint8 or bool array of shape {tuple(shape)}, got "
+            f"{getattr(mask, 'dtype', type(mask).__name__)} {getattr(mask, 'shape', '')}"
+        )
     return np.ascontiguousarray(mask.view(np.uint8) if mask.dtype == np.bool_ else mask)
 
 
@@ -190,9 +202,14 @@ class ChangeDetector:
         frame = _frame(frame_bgr, self.shape, "classify")
         mask = None if unknown_mask is None else _mask(unknown_mask, self.shape, "classify", "unknown_mask")
         out = self._core.classify(frame, mask)
-        return ChangeResult(labels=out["labels"], gain_cells=out["gain_cells"], gain_median=out["gain_median"],
-                            gain_valid=out["gain_valid"], gain_samples=out["gain_samples"],
-                            timings_ms=out["timings_ms"])
+        return ChangeResult(
+            labels=out["labels"],
+            gain_cells=out["gain_cells"],
+            gain_median=out["gain_median"],
+            gain_valid=out["gain_valid"],
+            gain_samples=out["gain_samples"],
+            timings_ms=out["timings_ms"],
+        )
 
     def adapt(self, frame_bgr: np.ndarray, labels: np.ndarray) -> None:
         """Slowly learn ``frame_bgr`` where ``labels`` (from :meth:`classify` of this same frame)

@@ -214,17 +214,31 @@ def refine_box_in_images(
     if len(obs) < 5:
         return None
     views = sorted({o[0] for o in obs})
+    view_of = np.array([o[0] for o in obs])
+    corner_of = np.array([o[1] for o in obs])
+    detected = np.array([o[2] for o in obs], float)
+
+    def residuals_many(param_sets):
+        """Residual vectors (n, 2 * len(obs)) of n parameter sets: one projection per view."""
+        tops = np.concatenate([_top_corners_from_params(q) for q in param_sets])  # (4 n, 3)
+        n = len(param_sets)
+        proj = np.empty((len(cameras), n, 4, 2))
+        for v in views:
+            proj[v] = cameras[v].project(tops).reshape(n, 4, 2)
+        return (proj[view_of, :, corner_of].transpose(1, 0, 2) - detected).reshape(n, -1)
 
     def residuals(params):
-        tops = _top_corners_from_params(params)
-        proj = {v: cameras[v].project(tops) for v in views}
-        return np.concatenate([proj[v][k] - uv for v, k, uv in obs])
+        return residuals_many([params])[0]
+
+    def jacobian(params, r0):
+        r = residuals_many([params + step * e for e in np.eye(6)])
+        return ((r - r0) / step[:, None]).T
 
     step = np.array([0.05, 0.05, 0.05, 1e-4, 0.05, 0.05])
     lam = 1e-3
     r = residuals(p)
     for _ in range(iterations):
-        J = np.column_stack([(residuals(p + step * e) - r) / step[i] for i, e in enumerate(np.eye(6))])
+        J = jacobian(p, r)
         JtJ = J.T @ J
         g = J.T @ r
         try:
@@ -242,7 +256,7 @@ def refine_box_in_images(
     m = len(r)
     dof = max(1, m - 6)
     sigma2 = float(r @ r) / dof
-    J = np.column_stack([(residuals(p + step * e) - r) / step[i] for i, e in enumerate(np.eye(6))])
+    J = jacobian(p, r)
     try:
         cov = sigma2 * np.linalg.inv(J.T @ J)
     except np.linalg.LinAlgError:
@@ -278,6 +292,18 @@ def perturbed_camera(camera, delta_center_mm=(0.0, 0.0, 0.0), delta_rotation_deg
     R = camera.R @ turn.T  # world_from_cam' = turn @ world_from_cam
     center = camera.center_world + np.asarray(delta_center_mm, float)
     return Camera(camera.K, camera.dist, R, -R @ center, camera.image_size, camera.name)
+
+
+def _perturbed_model(camera, delta_center_mm=(0.0, 0.0, 0.0), delta_rotation_deg=(0.0, 0.0, 0.0)):
+    """The C++ model of :func:`perturbed_camera` (same pose arithmetic), without the Python
+    wrapper's validation of an already valid camera: 18 of them per refined box."""
+    from .. import _core
+
+    rvec = np.radians(np.asarray(delta_rotation_deg, float)).reshape(3, 1)
+    R = camera.R @ cv2.Rodrigues(rvec)[0].T
+    center = camera.center_world + np.asarray(delta_center_mm, float)
+    width, height = camera.image_size
+    return _core.CameraModel(camera.K, camera.dist, R, -R @ center, int(width), int(height))
 
 
 def calibration_corner_covariance(
@@ -322,20 +348,24 @@ def calibration_corner_covariance(
         return np.full((12, 12), np.inf)
     cov = np.zeros((12, 12))
     t_step, r_step = 1e-2, 1e-3
+    tops = _top_corners_from_params(p)
     for v in views:
+        # Moving camera v changes only its own residual rows (the others' differences are 0).
+        rows = np.concatenate([[2 * i, 2 * i + 1] for i, o in enumerate(obs) if o[0] == v])
+        ks = [o[1] for o in obs if o[0] == v]
+        uv = np.array([o[2] for o in obs if o[0] == v], float)
         for axis in range(6):
             delta = np.zeros(3)
             if axis < 3:
                 delta[axis] = t_step
-                moved = perturbed_camera(cams[v], delta_center_mm=delta)
+                moved = _perturbed_model(cams[v], delta_center_mm=delta)
                 step, sigma = t_step, shift_mm / np.sqrt(3.0)
             else:
                 delta[axis - 3] = r_step
-                moved = perturbed_camera(cams[v], delta_rotation_deg=delta)
+                moved = _perturbed_model(cams[v], delta_rotation_deg=delta)
                 step, sigma = r_step, angle_deg / np.sqrt(3.0)
-            perturbed = list(cams)
-            perturbed[v] = moved
-            dr = (residuals(p, perturbed) - r0) / step
+            dr = np.zeros_like(r0)
+            dr[rows] = ((moved.project(tops)[ks] - uv).ravel() - r0[rows]) / step
             dcorners = Jc @ (-solve @ dr)
             cov += sigma**2 * np.outer(dcorners, dcorners)
     return cov

@@ -10,6 +10,9 @@ occupied voxel), with the reason. Per cluster:
    image, |frame - gain * background| (the colour distance the change detector sees, the gain
    measured on the window's background pixels): a brown top on a grey floor has little grey
    contrast but plenty of colour contrast. Only corners near the cluster's silhouette are kept.
+   The colour images are computed only around the window's FOREGROUND (its bounding box plus
+   ``roi_margin_px + corner_blob_margin_px``; 0 contrast outside it): the conservative box
+   includes the arm's hidden volume and can span most of a view.
 2. Trinocular matching (:mod:`assys.matching`), N-view triangulation (:func:`assys.triangulate`).
 3. False matches dropped: behind a camera, reprojection error, outside the workspace, outside the
    cluster's box (grown by ``cluster_margin_mm``), on the robot arm.
@@ -259,7 +262,19 @@ class ObstacleDetector:
                 region = np.zeros((h, w), np.uint8)
                 cv2.fillConvexPoly(region, np.round(hull - [x, y]).astype(np.int32), 1)
                 fg = ((labels[y : y + h, x : x + w] == FOREGROUND) & (region > 0)).astype(np.uint8)
-                distance, shadow = self._colour_distance(v, frame, labels, roi)
+                # The conservative box includes what the arm hides (on a cell with the arm over
+                # the obstacle, most of the view): the silhouette is FOREGROUND inside it, so the
+                # colour images need only the FOREGROUND's bounding box plus a margin (the same
+                # silhouette, pixel for pixel: every operation below reads at most
+                # structure_rim_px around a FOREGROUND pixel, and the gain is still measured on
+                # the whole window's background). The CSS search keeps the whole window: its
+                # Canny thresholds are relative to the window's gradients.
+                gain = self._background_gain(v, frame, labels, roi)
+                inner = self._foreground_window(fg, roi)
+                ix, iy = inner[0] - x, inner[1] - y
+                fg = fg[iy : iy + inner[3], ix : ix + inner[2]]
+                x, y, w, h = inner
+                distance, shadow = self._colour_distance(v, frame, labels, inner, gain)
                 if distance is not None:
                     contrast = np.zeros_like(grey)
                     contrast[y : y + h, x : x + w] = np.clip(distance * cfg.contrast_gain, 0, 255).astype(np.uint8)
@@ -350,27 +365,58 @@ class ObstacleDetector:
             return (0, 0, 0, 0), hull
         return (int(x0), int(y0), int(x1 - x0), int(y1 - y0)), hull
 
-    def _colour_distance(self, v: int, frame, labels, roi) -> np.ndarray | None:
+    def _foreground_window(self, fg: np.ndarray, roi) -> tuple:
+        """The part (x, y, w, h) of window ``roi`` around its FOREGROUND pixels ``fg`` (uint8
+        h x w), grown by ``roi_margin_px + corner_blob_margin_px`` (kept corners are as far from
+        its edge as the projected box's margin keeps them); ``roi`` itself when ``fg`` is empty."""
+        if not cv2.countNonZero(fg):
+            return roi
+        x, y, w, h = roi
+        bx, by, bw, bh = cv2.boundingRect(fg)
+        m = int(self.config.roi_margin_px) + int(np.ceil(self.config.corner_blob_margin_px))
+        x0, y0 = max(0, bx - m), max(0, by - m)
+        x1, y1 = min(w, bx + bw + m), min(h, by + bh + m)
+        return (int(x + x0), int(y + y0), int(x1 - x0), int(y1 - y0))
+
+    def _background_gain(self, v: int, frame, labels, roi) -> np.ndarray:
+        """Per-channel gain (float32 (3,)): the median ratio frame / background over the window's
+        BACKGROUND pixels (exposure, white balance); ones while there is no background or too few."""
+        background = self.watcher.background_bgr(v)
+        gain = np.ones(3, np.float32)
+        if background is None:
+            return gain
+        x, y, w, h = roi
+        free = labels[y : y + h : 2, x : x + w : 2] == 0
+        if np.count_nonzero(free) > 50:
+            # Per channel plane (contiguous): boolean indexing of a strided 3-channel view is slow.
+            ratio = frame[y : y + h : 2, x : x + w : 2].astype(np.float32) / np.maximum(
+                background[y : y + h : 2, x : x + w : 2], 1.0
+            )
+            gain = np.array([np.median(c[free]) for c in cv2.split(ratio)], np.float32)
+        return gain
+
+    def _colour_distance(self, v: int, frame, labels, roi, gain=None) -> np.ndarray | None:
         """Colour distance (float32 h x w, grey levels) of the frame from the gain-compensated
-        background's 3x3 envelope in a window; the per-channel gain is the median ratio over the
-        window's BACKGROUND pixels (exposure, white balance)."""
+        background's 3x3 envelope in a window; ``gain`` per channel, by default
+        :meth:`_background_gain` of the window (exposure, white balance)."""
         background = self.watcher.background_bgr(v)
         if background is None:
             return None, None
         x, y, w, h = roi
         window = frame[y : y + h, x : x + w].astype(np.float32)
         bg = background[y : y + h, x : x + w]
-        free = labels[y : y + h : 2, x : x + w : 2] == 0
-        gain = np.ones(3, np.float32)
-        if np.count_nonzero(free) > 50:
-            gain = np.median(window[::2, ::2][free] / np.maximum(bg[::2, ::2][free], 1.0), axis=0).astype(np.float32)
+        if gain is None:
+            gain = self._background_gain(v, frame, labels, roi)
         # Against the background's 3x3 min/max envelope (as the change detector's colour test):
-        # a sub-pixel camera jitter moves sharp floor edges (paint) without leaving it.
+        # a sub-pixel camera jitter moves sharp floor edges (paint) without leaving it. The gain
+        # is applied by cv2.transform with a diagonal matrix (one float32 product per channel,
+        # as numpy's broadcast, whose length-3 inner loop is several times slower).
         kernel = np.ones((3, 3), np.uint8)
-        low, high = cv2.erode(bg, kernel) * gain, cv2.dilate(bg, kernel) * gain
+        scale = np.diag(gain).astype(np.float32)
+        low, high = cv2.transform(cv2.erode(bg, kernel), scale), cv2.transform(cv2.dilate(bg, kernel), scale)
         diff = np.maximum(low - window, 0) + np.maximum(window - high, 0)
         distance = cv2.sqrt(cv2.transform(diff * diff, np.ones((1, 3), np.float32)))
-        return distance, self._shadow_like(window, bg * gain)
+        return distance, self._shadow_like(window, cv2.transform(bg, scale))
 
     def _floor_shadows(self, frames, watch: WatchResult) -> list:
         """Per view the FOREGROUND pixels (bool H x W) that are the floor seen darker: one factor k
@@ -438,11 +484,16 @@ class ObstacleDetector:
         local texture the background's (ZNCC >= ``shadow_ncc`` over 7x7 windows where the
         background has texture). Not grown: that would eat into the object's own outline."""
         cfg = self.config
-        ratio = window / np.maximum(expected, 1.0)
-        k = ratio.mean(axis=2)
-        chroma = np.abs(ratio - k[..., None]).max(axis=2) <= 0.06 + 0.1 * k
-        f = window.mean(axis=2)
-        b = expected.mean(axis=2)
+        # Per channel planes (contiguous): numpy's reductions over a last axis of 3 are ~10x
+        # slower than the same arithmetic on separate planes.
+        r0, r1, r2 = cv2.split(window / np.maximum(expected, 1.0))
+        k = (r0 + r1 + r2) / np.float32(3.0)
+        spread = np.maximum(np.maximum(np.abs(r0 - k), np.abs(r1 - k)), np.abs(r2 - k))
+        chroma = spread <= 0.06 + 0.1 * k
+        w0, w1, w2 = cv2.split(window)
+        e0, e1, e2 = cv2.split(expected)
+        f = (w0 + w1 + w2) / np.float32(3.0)
+        b = (e0 + e1 + e2) / np.float32(3.0)
         size = (7, 7)
         mf, mb = cv2.boxFilter(f, -1, size), cv2.boxFilter(b, -1, size)
         vf = cv2.boxFilter(f * f, -1, size) - mf * mf

@@ -640,15 +640,19 @@ class ObstacleDetector:
         ]
         found = []
         for i in range(len(per_view)):
-            for p in per_view[i]:
-                members = [p]
-                for j in range(len(per_view)):
-                    if j == i or not len(per_view[j]):
-                        continue
-                    d = np.linalg.norm(per_view[j][:, :2] - p[:2], axis=1)
-                    k = int(np.argmin(d))
-                    if d[k] <= max(radius[i], radius[j]):
-                        members.append(per_view[j][k])
+            if not len(per_view[i]):
+                continue
+            # Per other view: each point's nearest plane point and whether it is close enough
+            # (all points of view i at once; the same distances as one point at a time).
+            nearest = []
+            for j in range(len(per_view)):
+                if j == i or not len(per_view[j]):
+                    continue
+                d = np.linalg.norm(per_view[j][None, :, :2] - per_view[i][:, None, :2], axis=2)
+                k = np.argmin(d, axis=1)
+                nearest.append((j, k, d[np.arange(len(k)), k] <= max(radius[i], radius[j])))
+            for n, p in enumerate(per_view[i]):
+                members = [p] + [per_view[j][k[n]] for j, k, close in nearest if close[n]]
                 if len(members) >= 2:
                     q = np.mean(members, axis=0)
                     if all(np.linalg.norm(q - f) > self.config.box_fit.duplicate_mm for f in found):

@@ -213,6 +213,43 @@ def test_cluster_boxes_contain_every_occupied_voxel_cube(occ, rig, rays):
     assert counts == sorted(counts, reverse=True)
 
 
+def _components_26(mask):
+    """Independent 26-connected labelling by breadth-first search (the test's own truth)."""
+    labels = np.zeros(mask.shape, np.int32)
+    n = 0
+    offsets = [(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1) if (dx, dy, dz) != (0, 0, 0)]
+    for start in map(tuple, np.argwhere(mask)):
+        if labels[start]:
+            continue
+        n += 1
+        labels[start] = n
+        queue = [start]
+        while queue:
+            x, y, z = queue.pop()
+            for dx, dy, dz in offsets:
+                q = (x + dx, y + dy, z + dz)
+                if all(0 <= q[k] < mask.shape[k] for k in range(3)) and mask[q] and not labels[q]:
+                    labels[q] = n
+                    queue.append(q)
+    return labels, n
+
+
+def test_cluster_ids_are_the_26_connected_components(occ, rig, rays):
+    """cluster_id labels every OCCUPIED voxel with 1 + its cluster's index, and the partition is
+    exactly the 26-connected components of the OCCUPIED voxels."""
+    res = occ.update(render_labels(rig, rays, SCENES["L-shape + cylinder"]))
+    ids = np.asarray(res.cluster_id)
+    assert ids.shape == res.grid.shape and ids.dtype == np.int32
+    np.testing.assert_array_equal(ids > 0, res.grid == OCCUPIED)
+    for k, cl in enumerate(res.clusters):
+        assert np.count_nonzero(ids == k + 1) == cl.voxel_count
+    truth, n = _components_26(res.grid == OCCUPIED)
+    assert n == len(res.clusters)
+    # the same partition: every true component maps to exactly one id and back
+    pairs = set(zip(truth[truth > 0].tolist(), ids[truth > 0].tolist()))
+    assert len(pairs) == n == len({a for a, _ in pairs}) == len({b for _, b in pairs})
+
+
 def test_unseen_is_occupied(occ, rig):
     unknown = [np.full((h, w), 3, np.uint8) for w, h in (c.image_size for c in rig)]
     res = occ.update(unknown)

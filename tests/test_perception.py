@@ -20,7 +20,7 @@ from assys.perception import (
     select_top_face,
     square_ratio,
 )
-from assys.perception.watching import OCCUPIED, label_components
+from assys.perception.watching import OCCUPIED
 from assys.sim import CellScene, Renderer, RenderOptions, random_scene
 from assys.sim.materials import FLOOR_GREY, Label, Tape, cardboard_box, flat
 from assys.sim.shapes import Obstacle, cylinder_obstacle
@@ -152,17 +152,6 @@ def test_an_obstacle_under_the_arm_is_still_seen(rig):
     assert watch.present
     rec = detector.reconstruct(frames, arm_segments=arm)
     assert rec.obstacles and all(contains(b, box) for b in rec.obstacles[:1])
-
-
-def test_label_components_is_26_connected():
-    grid = np.zeros((6, 6, 6), bool)
-    grid[0, 0, 0] = grid[1, 1, 1] = True  # diagonal neighbours: one component
-    grid[4, 4, 4] = grid[4, 4, 5] = True  # face neighbours: another
-    grid[0, 5, 0] = True  # alone
-    labels, n = label_components(grid)
-    assert n == 3
-    assert labels[0, 0, 0] == labels[1, 1, 1] != labels[4, 4, 4] == labels[4, 4, 5]
-    assert len({labels[0, 0, 0], labels[4, 4, 4], labels[0, 5, 0]}) == 3 and labels[2, 2, 2] == 0
 
 
 # -- reconstruction: boxes that explain the images --------------------------------------------

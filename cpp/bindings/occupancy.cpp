@@ -22,6 +22,12 @@ py::array_t<uint8_t> toArray(std::vector<uint8_t>&& data, const Eigen::Vector3i&
   return py::array_t<uint8_t>({shape.x(), shape.y(), shape.z()}, owner->data(), free_when_done);
 }
 
+py::array_t<int32_t> toArray(std::vector<int32_t>&& data, const Eigen::Vector3i& shape) {
+  auto* owner = new std::vector<int32_t>(std::move(data));
+  py::capsule free_when_done(owner, [](void* p) { delete static_cast<std::vector<int32_t>*>(p); });
+  return py::array_t<int32_t>({shape.x(), shape.y(), shape.z()}, owner->data(), free_when_done);
+}
+
 template <class T>
 py::array_t<T> gridOf(const assys::OccupancyGrid& g, T (*value)(const assys::OccupancyGrid&, int64_t, int),
                       int c) {
@@ -94,7 +100,8 @@ py::tuple update(const assys::OccupancyGrid& g, const py::sequence& labels, cons
   timings["clusters"] = result.timings.cluster_ms;
   timings["total"] = result.timings.total_ms;
   return py::make_tuple(toArray(std::move(result.grid), g.shape()),
-                        toArray(std::move(result.evidence), g.shape()), clusters, timings);
+                        toArray(std::move(result.evidence), g.shape()), clusters, timings,
+                        toArray(std::move(result.cluster_id), g.shape()));
 }
 
 }  // namespace
@@ -148,5 +155,5 @@ void register_occupancy(py::module_& m) {
           py::arg("camera"),
           "Squared-distance threshold per voxel (free iff D^2 > it), -1 where not in view.")
       .def("update", &update, py::arg("labels"), py::arg("robot_capsules") = py::list(),
-           "labels: one uint8 HxW array per camera -> (grid, evidence, clusters, timings_ms).");
+           "labels: one uint8 HxW array per camera -> (grid, evidence, clusters, timings_ms, cluster_id).");
 }

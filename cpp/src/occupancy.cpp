@@ -864,11 +864,31 @@ void OccupancyGrid::update(const std::vector<cv::Mat>& labels, const std::vector
     cl.box_size_mm = Eigen::Vector3d(amax - amin, bmax - bmin, z1 - z0 + 2 * kPad);
     cl.box_yaw_deg = theta * deg;
   }
-  std::sort(clusters.begin(), clusters.end(), [](const VoxelCluster& a, const VoxelCluster& b) {
+  // Largest first; rank[k] is the sorted position of unsorted cluster k, for the per-voxel ids.
+  std::vector<int32_t> order(clusters.size());
+  for (size_t k = 0; k < order.size(); ++k) order[k] = static_cast<int32_t>(k);
+  std::sort(order.begin(), order.end(), [&clusters](int32_t i, int32_t j) {
+    const VoxelCluster &a = clusters[i], &b = clusters[j];
     if (a.voxel_count != b.voxel_count) return a.voxel_count > b.voxel_count;
     return std::lexicographical_compare(a.index_min.data(), a.index_min.data() + 3, b.index_min.data(),
                                         b.index_min.data() + 3);
   });
+  std::vector<VoxelCluster> sorted;
+  sorted.reserve(clusters.size());
+  std::vector<int32_t> rank(clusters.size());
+  for (size_t k = 0; k < order.size(); ++k) {
+    rank[order[k]] = static_cast<int32_t>(k);
+    sorted.push_back(clusters[order[k]]);
+  }
+  clusters.swap(sorted);
+  result->cluster_id.assign(n_voxels_, 0);
+  for (size_t r = 0; r < runs.size(); ++r) {
+    const Run& run = runs[r];
+    const int32_t id = rank[cluster_of[r]] + 1;
+    const int ix = run.column / ny, iy = run.column % ny;
+    int32_t* col = result->cluster_id.data() + flatIndex(ix, iy, 0);
+    for (int z = run.z0; z <= run.z1; ++z) col[z] = id;
+  }
   tm.cluster_ms = msSince(t0);
   tm.total_ms = msSince(t_start);
 }

@@ -90,6 +90,8 @@ class OccupancyResult:
     voxel_mm : float
     timings_ms : dict
         ``distance``, ``robot``, ``free``, ``evidence``, ``clusters``, ``total`` (C++ wall time, ms).
+    cluster_id : ndarray of int32, shape (nx, ny, nz)
+        Per voxel, 1 + the index of its cluster in ``clusters``; 0 for voxels in no cluster.
     """
 
     grid: np.ndarray
@@ -98,6 +100,7 @@ class OccupancyResult:
     origin_mm: np.ndarray
     voxel_mm: float
     timings_ms: dict = field(default_factory=dict)
+    cluster_id: np.ndarray | None = None
 
     def counts(self) -> dict:
         """Number of voxels per state: ``{"free": .., "occupied": .., "robot": .., "blind": ..}``."""
@@ -285,7 +288,7 @@ class Occupancy:
             if r < 0:
                 raise ValueError(f"robot_capsules[{i}] radius_mm must be >= 0, got {r}")
             capsules.append((_vec3(p0, f"robot_capsules[{i}] p0_mm"), _vec3(p1, f"robot_capsules[{i}] p1_mm"), r))
-        grid, evidence, raw_clusters, timings = self._grid.update(checked, capsules)
+        grid, evidence, raw_clusters, timings, cluster_id = self._grid.update(checked, capsules)
         clusters = [
             Cluster(
                 voxel_count=int(c["voxel_count"]),
@@ -299,7 +302,7 @@ class Occupancy:
             )
             for c in raw_clusters
         ]
-        return OccupancyResult(grid, evidence, clusters, self.origin_mm, self.voxel_mm, dict(timings))
+        return OccupancyResult(grid, evidence, clusters, self.origin_mm, self.voxel_mm, dict(timings), cluster_id)
 
     # -- coverage --------------------------------------------------------------------------------
     def coverage_summary(self, band_mm: float = 200.0) -> List[CoverageBand]:

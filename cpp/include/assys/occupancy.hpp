@@ -124,6 +124,7 @@ struct OccupancyResult {
   std::vector<uint8_t> grid;           // VoxelState per voxel, flat index as above
   std::vector<uint8_t> evidence;       // cameras seeing FOREGROUND at the voxel (OCCUPIED voxels only)
   std::vector<VoxelCluster> clusters;  // largest first
+  std::vector<int32_t> cluster_id;     // per voxel: 1 + its cluster's index in clusters, 0 = none
   OccupancyTimings timings;
 };
 

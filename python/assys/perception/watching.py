@@ -406,29 +406,12 @@ class Watcher:
         # on a painted line, JPEG) is occupied for safety, but is no evidence of an object.
         coverage = np.asarray(self.occupancy.coverage)
         strong = (grid == OCCUPIED) & (evidence >= np.maximum(np.minimum(cfg.min_evidence_views, coverage), 1))
-        lows = np.array([np.asarray(c.index_min, int) for c in occ.clusters]).reshape(-1, 3)
-        highs = np.array([np.asarray(c.index_max, int) for c in occ.clusters]).reshape(-1, 3)
-        # A cluster's voxels are the OCCUPIED ones within its bounds unless another cluster's
-        # bounds overlap them; only then are the components labelled here.
-        overlap = np.all((lows[:, None] <= highs[None]) & (highs[:, None] >= lows[None]), axis=2)
-        np.fill_diagonal(overlap, False)
-        labels = count_by = None
-        if overlap.any():
-            labels, n = label_components(grid == OCCUPIED)
-            count_by = np.bincount(labels.ravel(), minlength=n + 1)
+        cluster_id = np.asarray(occ.cluster_id)
         clusters = []
         for i, c in enumerate(occ.clusters):
-            lo, hi = lows[i], highs[i]
+            lo, hi = np.asarray(c.index_min, int), np.asarray(c.index_max, int)
             sub = (slice(lo[0], hi[0] + 1), slice(lo[1], hi[1] + 1), slice(lo[2], hi[2] + 1))
-            if overlap[i].any():
-                inside = np.unique(labels[sub])
-                inside = inside[inside > 0]
-                same = inside[count_by[inside] == int(c.voxel_count)]
-                # our component of the same size there; failing that (another connectivity)
-                # every component within the bounds, which errs towards presence
-                member = np.isin(labels[sub], same[:1] if len(same) else inside)
-            else:
-                member = grid[sub] == OCCUPIED
+            member = cluster_id[sub] == i + 1  # the occupancy's own components (1 + cluster index)
             mine = member & strong[sub]
             if not c.touches_robot:
                 counted = int(np.count_nonzero(mine))
@@ -463,44 +446,3 @@ class Watcher:
             )
         clusters.sort(key=lambda c: (not c.counts, -c.volume_mm3))
         return OccupancyReport(grid, evidence, origin, voxel, clusters, dict(getattr(occ, "timings_ms", {}) or {}))
-
-
-def label_components(mask: np.ndarray):
-    """26-connected components of a boolean (nx, ny, nz) grid: (int32 labels, count).
-
-    Each z slice is labelled with OpenCV (8-connected); components of neighbouring slices that
-    touch (also diagonally) are merged by propagating the smallest label along those links.
-    """
-    nx, ny, nz = mask.shape
-    labels = np.zeros(mask.shape, np.int32)
-    base = 0
-    for z in np.flatnonzero(mask.any(axis=(0, 1))):
-        n, lab = cv2.connectedComponents(mask[:, :, z].astype(np.uint8), connectivity=8, ltype=cv2.CV_32S)
-        if n > 1:
-            labels[:, :, z] = np.where(lab > 0, lab + base, 0)
-            base += n - 1
-    if base == 0:
-        return labels, 0
-    padded = np.pad(labels, ((1, 1), (1, 1), (0, 0)))
-    links = []
-    for dx in (0, 1, 2):
-        for dy in (0, 1, 2):
-            lower = padded[dx : dx + nx, dy : dy + ny, :-1]
-            upper = labels[:, :, 1:]
-            m = (lower > 0) & (upper > 0)
-            if m.any():
-                links.append(lower[m].astype(np.int64) * (base + 1) + upper[m])
-    root = np.arange(base + 1)
-    if links:
-        code = np.unique(np.concatenate(links))
-        a, b = code // (base + 1), code % (base + 1)
-        while True:
-            low = np.minimum(root[a], root[b])
-            before = root.copy()
-            np.minimum.at(root, a, low)
-            np.minimum.at(root, b, low)
-            root = root[root]  # pointer jumping
-            if np.array_equal(root, before):
-                break
-    _, compact = np.unique(root, return_inverse=True)
-    return compact[labels].astype(np.int32), int(compact.max())

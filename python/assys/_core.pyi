@@ -441,7 +441,7 @@ class OccupancyGrid:
         """
     def update(self, labels: collections.abc.Sequence, robot_capsules: collections.abc.Sequence = []) -> tuple:
         """
-        labels: one uint8 HxW array per camera -> (grid, evidence, clusters, timings_ms).
+        labels: one uint8 HxW array per camera -> (grid, evidence, clusters, timings_ms, cluster_id).
         """
     @property
     def coverage(self) -> numpy.typing.NDArray[numpy.uint8]: ...
